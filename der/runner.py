@@ -31,17 +31,94 @@ def _base_summary(scene, ring):
     }
 
 
+COARSEST_NODES_PER_EDGE = 12  # the multilevel start's coarsest mesh (factors of 4 apart)
+
+
+def coarse_levels(scene):
+    """Nodes per edge (and per corner) of the multilevel start's coarser meshes, coarsest
+    first: the scene's mesh divided by 4, 16, ... while at least COARSEST_NODES_PER_EDGE."""
+    m, mc = scene.mesh.nodes_per_edge, scene.mesh.nodes_per_corner
+    levels = []
+    f = 4
+    while m // f >= COARSEST_NODES_PER_EDGE:
+        levels.append((m // f, max(2, mc // f)))
+        f *= 4
+    return levels[::-1]
+
+
 def relax_scene(scene, ring=None, model=None, progress=False):
     """Build ``scene``'s ring and relax it from the perturbed flat state as ``[relax]`` says.
+
+    With ``relax.multilevel`` (the default), Newton relaxation runs first on the coarser
+    meshes of :func:`coarse_levels`, from the perturbed flat ring of the coarsest; each level's
+    equilibrium, interpolated (:func:`der.solvers.start.prolong`), starts the next, and the
+    scene's own mesh ends it, so the answer is always the full model's. Far from equilibrium
+    Newton needs many damped iterations, and there they are cheap. If the last level does not
+    converge from the interpolated start, the relaxation is redone from the flat ring.
+    ``result.levels`` lists every level run (nodes per edge, iterations, energy, seconds).
 
     Returns (ring, model, RelaxResult)."""
     from der.model.ring import build_ring
     from der.model.rod import RodModel
     from der.solvers.newton import relax
-    from der.solvers.start import perturbed_state
 
     ring = ring or build_ring(scene)
     model = model or RodModel(ring)
+    spec = scene.relax
+    if spec.method == "dynamic":
+        from der.solvers.dynamics import dynamic_relax
+
+        return ring, model, dynamic_relax(model, _relax_start(scene, ring, model), scene,
+                                          tol=spec.tol, max_iter=spec.max_iter)
+    t0 = time.perf_counter()
+    levels = coarse_levels(scene) if spec.multilevel else []
+    prev = None
+    log = []
+    for m, mc in levels:
+        sc = scene.with_values({"mesh.nodes_per_edge": m, "mesh.nodes_per_corner": mc})
+        rc = build_ring(sc)
+        mod = RodModel(rc)
+        if prev is None:
+            r = relax(mod, _relax_start(sc, rc, mod), tol=spec.tol, max_iter=spec.max_iter)
+        else:
+            r = relax(mod, _prolonged(prev, rc), tol=spec.tol, max_iter=spec.max_iter, homotopy=())
+        log.append(_level(m, r))
+        if not r.converged:
+            break
+        prev = (rc, r.state)
+    result = None
+    if prev is not None and len(log) == len(levels):
+        result = relax(model, _prolonged(prev, ring), tol=spec.tol, max_iter=spec.max_iter,
+                       homotopy=())
+        log.append(_level(scene.mesh.nodes_per_edge, result))
+        if not result.converged:
+            result = None
+    if result is None:  # single level, or the multilevel start failed: from the flat ring
+        result = relax(model, _relax_start(scene, ring, model), tol=spec.tol,
+                       max_iter=spec.max_iter)
+        if levels:
+            result.message += " (relaxed from the flat ring: the multilevel start failed)"
+        log.append(_level(scene.mesh.nodes_per_edge, result))
+    result.levels = log
+    result.wall_time_s = time.perf_counter() - t0
+    return ring, model, result
+
+
+def _level(m, r):
+    return {"nodes_per_edge": m, "iterations": r.iterations, "status": r.status,
+            "energy_UL_GJ": r.energy, "wall_time_s": r.wall_time_s}
+
+
+def _prolonged(prev, ring):
+    from der.solvers.start import prolong
+
+    return prolong(prev[0], prev[1], ring)
+
+
+def _relax_start(scene, ring, model):
+    """The flat ring perturbed as ``[relax]`` says (seeded, or along the lowest mode)."""
+    from der.solvers.start import perturbed_state
+
     spec = scene.relax
     if spec.start == "eigenvector":  # along the lowest mode of the flat ring
         from der.analysis.stability import stability
@@ -50,16 +127,8 @@ def relax_scene(scene, ring=None, model=None, progress=False):
         flat = flat_state(ring)
         st = stability(model, flat, n_eigs=1, want_vectors=True)
         v = st.modes[:, 0]
-        start = flat.moved(spec.perturbation * v / np.abs(v.reshape(-1, 4)[:, :3]).max())
-    else:
-        start = perturbed_state(ring, spec.seed, spec.perturbation)
-    if spec.method == "dynamic":
-        from der.solvers.dynamics import dynamic_relax
-
-        result = dynamic_relax(model, start, scene, tol=spec.tol, max_iter=spec.max_iter)
-    else:
-        result = relax(model, start, tol=spec.tol, max_iter=spec.max_iter)
-    return ring, model, result
+        return flat.moved(spec.perturbation * v / np.abs(v.reshape(-1, 4)[:, :3]).max())
+    return perturbed_state(ring, spec.seed, spec.perturbation)
 
 
 def run_scene(scene, out_dir) -> int:
@@ -80,6 +149,7 @@ def run_scene(scene, out_dir) -> int:
                 "converged": r.converged, "status": r.status, "message": r.message,
                 "newton_iterations": r.iterations, "saddle_escapes": r.escapes,
                 "gradient_norm": r.grad_norm, "relax_wall_time_s": r.wall_time_s,
+                "relax_levels": r.levels,
             })
             if r.converged:
                 summary["energy_UL_GJ"] = r.energy

@@ -11,7 +11,7 @@ from der.analysis.stability import stability
 from der.model.rod import RodState
 from der.runner import relax_scene
 from der.solvers.newton import relax
-from der.solvers.start import flat_state
+from der.solvers.start import flat_state, perturbation
 
 from conftest import SCENES
 
@@ -151,29 +151,42 @@ def test_perfect_ring_order_with_finest_mesh(build, perfect_runs):
     assert 1.9 < order < 2.1, (err, order)
 
 
-def energy_orders(r, floor=1e-11):
-    """Observed convergence orders from the energies of the last iterations."""
-    E = np.array([h[0] for h in r.history])
-    e = E - r.energy
-    e = e[e > floor * abs(r.energy)][-3:]
-    return np.log(e[2] / e[1]) / np.log(e[1] / e[0])
+def local_run(model, r, amplitude=3e-4):
+    """Newton (no homotopy) from the converged state of ``r`` pushed by a smooth displacement
+    of ``amplitude`` L: a test of the local rate, free of the globalisation's path from flat."""
+    return relax(model, r.state.retracted(perturbation(model.n, seed=7, amplitude=amplitude)),
+                 tol=1e-8, homotopy=())
 
 
-def test_newton_is_quadratic_in_the_final_iterations(build, perfect_runs):
-    """History (E, gn, lam, rho): the energy error of the last iterations falls at order ~2."""
-    _, _, r = relaxed(build, "square-I", "mesh.nodes_per_edge=25")
-    for res in (r, perfect_runs[(100, 16)][2]):
-        assert all(len(h) == 4 for h in res.history)
-        assert len(res.history) == res.iterations
-        assert energy_orders(res) > 1.8, [h[:3] for h in res.history[-5:]]
-        # the last step: a big cut in the gradient, unless it already reached the round-off floor
-        assert (res.grad_norm < 1e-2 * res.history[-1][1]
-                or "round-off floor" in res.message), (res.grad_norm, res.message)
+def pure_newton_contractions(r):
+    """(eps_k, eps_k+1) of the relative energy error over the undamped (lam = 0) steps."""
+    E = np.array([h[0] for h in r.history] + [r.energy])
+    eps = np.abs(E - r.energy) / abs(r.energy)
+    return [(eps[k], eps[k + 1]) for k, h in enumerate(r.history)
+            if h[2] == 0.0 and 1e-12 < eps[k] < 1e-3]
 
 
-def test_newton_is_quadratic_with_twisted_slots(build):
-    _, _, r = relaxed(build, "square-slots-90-45", "mesh.nodes_per_edge=25")
-    assert energy_orders(r) > 1.8, [h[:3] for h in r.history[-5:]]
+@pytest.mark.parametrize("case", [("square-I", "mesh.nodes_per_edge=25"),
+                                  ("square-I-reference", "mesh.nodes_per_edge=100",
+                                   "mesh.nodes_per_corner=16", PERFECT),
+                                  ("square-slots-90-45", "mesh.nodes_per_edge=25")])
+def test_newton_is_quadratic_in_the_final_iterations(build, case):
+    """History (E, gn, lam, rho): from near a minimum, every undamped step squares the relative
+    energy error (eps_k+1 <= 1e3 eps_k^2; a linear rate of 1e-2 would fail once eps < 1e-5,
+    and the tails reach 1e-7 to 1e-9), because the Hessian is exact; and the last step cuts the
+    gradient by far, unless it reached the round-off floor. Measured (eps_k -> eps_k+1):
+    square-I 2.5e-7 -> 3.8e-13, reference 2.1e-8 -> 1.5e-13, slots 5.3e-5 -> 3.4e-9 -> 6e-15."""
+    _, model, r = relaxed(build, *case)
+    res = local_run(model, r)
+    assert res.converged and res.energy == pytest.approx(r.energy, rel=1e-10)
+    assert all(len(h) == 4 for h in res.history)
+    assert len(res.history) == res.iterations
+    pairs = pure_newton_contractions(res)
+    assert pairs and min(e for e, _ in pairs) < 1e-6, pairs
+    for e0, e1 in pairs:
+        assert e1 <= 1e3 * e0 ** 2 + 1e-14, pairs
+    assert (res.grad_norm < 1e-2 * res.history[-1][1]
+            or "round-off floor" in res.message), (res.grad_norm, res.message)
 
 
 def test_non_convergence_is_a_result(build):
@@ -195,3 +208,48 @@ def test_der_run_exits_1_when_not_converged(tmp_path, capsys):
     assert "stable" not in summary  # no stability verdict on a state that is not an equilibrium
     assert (out / "last_iterate_nodes.csv").exists() and not (out / "final_nodes.csv").exists()
     assert "NOT CONVERGED" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("name, npe", [("square-I", 50), ("square-I-reference", 100),
+                                       ("square-slots-90-45", 48), ("hexagon-I", 48)])
+def test_multilevel_start_reaches_the_same_state_as_flat(build, name, npe):
+    """Relaxing on 12- (and 25-) node meshes first and interpolating up ends in a stable state
+    in fewer fine iterations; on these rings the state that a relaxation from the flat ring
+    reaches. Measured: square-I 50: 5 fine iterations (plus ~20 at 12 nodes) against 24 from
+    flat. square-I-reference (imperfect): one of its two near-degenerate states (5.30383 and
+    5.29317 at 100/16), the other one than from flat, as a change of seed or mesh can do."""
+    extra = ("mesh.nodes_per_corner=16",) if "reference" in name else ()
+    _, model, ml = relaxed(build, name, f"mesh.nodes_per_edge={npe}", *extra)
+    _, _, flat = relaxed(build, name, f"mesh.nodes_per_edge={npe}", *extra,
+                         "relax.multilevel=false")
+    assert len(ml.levels) >= 2 and [lv["nodes_per_edge"] for lv in ml.levels][-1] == npe
+    assert all(lv["status"] == "converged" for lv in ml.levels)
+    assert ml.iterations < flat.iterations
+    assert stability(model, ml.state, 2).stable
+    if "reference" in name:
+        assert sorted([ml.energy, flat.energy]) == pytest.approx([5.29317, 5.30383], abs=1e-5)
+        return
+    assert ml.energy == pytest.approx(flat.energy, rel=1e-9)
+    # the same state or a symmetry image of it (the perfect square's quarter turns): the same
+    # multiset of vertex energies
+    ev_ml, ev_flat = model.energy_parts(ml.state)[3], model.energy_parts(flat.state)[3]
+    assert np.allclose(np.sort(ev_ml), np.sort(ev_flat), rtol=1e-5, atol=1e-10)
+
+
+def test_prolongation_keeps_rest_lengths_and_the_shape(build):
+    """A relaxed 12-node square-I interpolated onto 48 nodes: rest edge lengths exactly, nodes
+    within 1 % of L of the 48-node equilibrium, energy within 2 x of it (measured: 0.0024 L,
+    7.23 against 5.287), and Newton from there converges in few iterations (5)."""
+    from der.solvers.start import prolong
+
+    _, ring_c, model_c = build("square-I", "mesh.nodes_per_edge=12")
+    rc = relax(model_c, flat_state(ring_c).moved(perturbation(ring_c.n_nodes)), tol=1e-8)
+    _, ring, model = build("square-I", "mesh.nodes_per_edge=48")
+    s = prolong(ring_c, rc.state, ring)
+    le = np.linalg.norm(np.roll(s.x, -1, axis=0) - s.x, axis=1)
+    assert np.abs(le / ring.lbar - 1).max() < 1e-10
+    assert np.abs(s.x[::4] - rc.state.x).max() < 5e-3  # measured 0.0020
+    r = relax(model, s, tol=1e-8, homotopy=())
+    assert r.converged and r.iterations <= 8, (r.iterations, r.message)
+    assert np.abs(s.x - r.state.x).max() < 0.01
+    assert model.energy(s) < 2 * r.energy

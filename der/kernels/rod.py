@@ -23,12 +23,13 @@ updated at (``update_frames``), not elsewhere.
 import numpy as np
 from numba import njit
 
-# ---------------------------------------------------------------- small vector helpers
+# ---------------------------------------------------------------- 3-vectors as tuples
+# Tuples live in registers: the kernels below allocate no array inside their loops.
 
 
 @njit(cache=True)
-def _cross(a, b):
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+def _row(a, i):
+    return (a[i, 0], a[i, 1], a[i, 2])
 
 
 @njit(cache=True)
@@ -37,24 +38,36 @@ def _dot(a, b):
 
 
 @njit(cache=True)
-def _outer(a, b):
-    m = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            m[i, j] = a[i] * b[j]
-    return m
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
 @njit(cache=True)
-def _crossmat(a):
-    m = np.zeros((3, 3))
-    m[0, 1] = -a[2]
-    m[0, 2] = a[1]
-    m[1, 0] = a[2]
-    m[1, 2] = -a[0]
-    m[2, 0] = -a[1]
-    m[2, 1] = a[0]
-    return m
+def _add(a, b):
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+@njit(cache=True)
+def _sub(a, b):
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+@njit(cache=True)
+def _mul(s, a):
+    return (s * a[0], s * a[1], s * a[2])
+
+
+@njit(cache=True)
+def _axpy(s, a, b):
+    """s a + b"""
+    return (s * a[0] + b[0], s * a[1] + b[1], s * a[2] + b[2])
+
+
+@njit(cache=True)
+def _put(out, i, a):
+    out[i, 0] = a[0]
+    out[i, 1] = a[1]
+    out[i, 2] = a[2]
 
 
 @njit(cache=True)
@@ -62,14 +75,23 @@ def _transport(u, t0, t1):
     """Parallel transport of ``u`` (normal to unit ``t0``) to be normal to unit ``t1``."""
     c = _dot(t0, t1)
     if c < -1.0 + 1e-14:
-        return u.copy()  # antiparallel: undefined; never met in a healthy rod
-    return u - (_dot(u, t1) / (1.0 + c)) * (t0 + t1)
+        return u  # antiparallel: undefined; never met in a healthy rod
+    return _axpy(-_dot(u, t1) / (1.0 + c), _add(t0, t1), u)
 
 
 @njit(cache=True)
 def _signed_angle(a, b, n):
     """Angle from ``a`` to ``b`` about the axis ``n`` (a, b normal to n)."""
     return np.arctan2(_dot(_cross(a, b), n), _dot(a, b))
+
+
+@njit(cache=True)
+def _edge(x, j, n):
+    """Unit tangent and length of edge j."""
+    jn = (j + 1) % n
+    e = (x[jn, 0] - x[j, 0], x[jn, 1] - x[j, 1], x[jn, 2] - x[j, 2])
+    le = np.sqrt(_dot(e, e))
+    return _mul(1.0 / le, e), le
 
 
 # ---------------------------------------------------------------- frames
@@ -84,14 +106,14 @@ def material_frames(x, theta, u):
     d1 = np.empty((n, 3))
     d2 = np.empty((n, 3))
     for j in range(n):
-        e = x[(j + 1) % n] - x[j]
-        le[j] = np.sqrt(_dot(e, e))
-        t[j] = e / le[j]
-        v = _cross(t[j], u[j])
+        tj, le[j] = _edge(x, j, n)
+        uj = _row(u, j)
+        v = _cross(tj, uj)
         c = np.cos(theta[j])
         s = np.sin(theta[j])
-        d1[j] = c * u[j] + s * v
-        d2[j] = -s * u[j] + c * v
+        _put(t, j, tj)
+        _put(d1, j, _axpy(c, uj, _mul(s, v)))
+        _put(d2, j, _axpy(-s, uj, _mul(c, v)))
     return t, le, d1, d2
 
 
@@ -103,16 +125,17 @@ def transport_frames(x, u_src, t_src, mref_src):
     u = np.empty((n, 3))
     t = np.empty((n, 3))
     for j in range(n):
-        e = x[(j + 1) % n] - x[j]
-        t[j] = e / np.sqrt(_dot(e, e))
-        w = _transport(u_src[j], t_src[j], t[j])
-        w = w - _dot(w, t[j]) * t[j]
-        u[j] = w / np.sqrt(_dot(w, w))
+        tj, _ = _edge(x, j, n)
+        w = _transport(_row(u_src, j), _row(t_src, j), tj)
+        w = _axpy(-_dot(w, tj), tj, w)
+        _put(u, j, _mul(1.0 / np.sqrt(_dot(w, w)), w))
+        _put(t, j, tj)
     mref = np.empty(n)
     for i in range(n):
         e = (i - 1) % n
-        pu = _transport(u[e], t[e], t[i])
-        a = _signed_angle(pu, u[i], t[i])
+        ti = _row(t, i)
+        pu = _transport(_row(u, e), _row(t, e), ti)
+        a = _signed_angle(pu, _row(u, i), ti)
         d = a - mref_src[i]
         d = d - 2.0 * np.pi * np.floor((d + np.pi) / (2.0 * np.pi))
         mref[i] = mref_src[i] + d
@@ -120,137 +143,175 @@ def transport_frames(x, u_src, t_src, mref_src):
 
 
 # ---------------------------------------------------------------- the vertex stencil
+# Local variables of vertex i: w = [e (3), f (3), theta_e, theta_f], e and f the edge vectors
+# before and after it. Stencil dofs: [x_{i-1}, theta_e, x_i, theta_f, x_{i+1}] (11).
 
 
 @njit(cache=True)
-def _kappa_derivs(te, tf, ne, nf, m1e, m2e, m1f, m2f, want_hess):
-    """Curvatures in the DisMech convention and their derivatives in the local variables
-    w = [e (3), f (3), theta_e, theta_f]:  kA = kb . (m2e + m2f) / 2,  kB = -kb . (m1e + m1f) / 2.
+def _sym_block(H, r0, c0, s, a, b):
+    """H[r0+p, c0+q] += s (a_p b_q + b_p a_q)."""
+    for p in range(3):
+        for q in range(3):
+            H[r0 + p, c0 + q] += s * (a[p] * b[q] + b[p] * a[q])
 
-    Returns kb, chi, tt, kA, kB, gA (8), gB (8), HA (8, 8), HB (8, 8)."""
-    chi = 1.0 + _dot(te, tf)
-    kb = 2.0 * _cross(te, tf) / chi
-    tt = (te + tf) / chi
-    td1 = (m1e + m1f) / chi
-    td2 = (m2e + m2f) / chi
-    kA = 0.5 * _dot(kb, m2e + m2f)
-    kB = -0.5 * _dot(kb, m1e + m1f)
-    gA = np.zeros(8)
-    gB = np.zeros(8)
-    gA[0:3] = (-kA * tt + _cross(tf, td2)) / ne
-    gA[3:6] = (-kA * tt - _cross(te, td2)) / nf
-    gB[0:3] = (-kB * tt - _cross(tf, td1)) / ne
-    gB[3:6] = (-kB * tt + _cross(te, td1)) / nf
-    gA[6] = -0.5 * _dot(kb, m1e)
-    gA[7] = -0.5 * _dot(kb, m1f)
-    gB[6] = -0.5 * _dot(kb, m2e)
-    gB[7] = -0.5 * _dot(kb, m2f)
-    HA = np.zeros((8, 8))
-    HB = np.zeros((8, 8))
-    if not want_hess:
-        return kb, chi, tt, kA, kB, gA, gB, HA, HB
-    eye = np.eye(3)
-    ttt = _outer(tt, tt)
+
+@njit(cache=True)
+def _curvature(te, tf, ne, nf, chi, kb, tt, pe, pf, qe, qf, w, g, H, want_hess):
+    """A curvature ``k = kb . (pe + pf) / 2`` of the vertex, with ``p`` a material director that
+    turns with the twist angle as ``dp/dtheta = -q`` (``k2``: p = d2, q = d1; ``k1``: p = d1,
+    q = -d2). Writes its gradient in the local variables into ``g`` (8,), adds ``w`` times its
+    Hessian into ``H`` (8, 8), returns k."""
+    k = 0.5 * _dot(kb, _add(pe, pf))
+    tdp = _mul(1.0 / chi, _add(pe, pf))
+    a = _cross(tf, tdp)
+    b = _cross(te, tdp)
+    ge = _mul(1.0 / ne, _axpy(-k, tt, a))
+    gf = _mul(1.0 / nf, _sub(_mul(-k, tt), b))
+    for p in range(3):
+        g[p] = ge[p]
+        g[3 + p] = gf[p]
+    kqe = _dot(kb, qe)
+    kqf = _dot(kb, qf)
+    g[6] = -0.5 * kqe
+    g[7] = -0.5 * kqf
+    if not want_hess or w == 0.0:
+        return k
     ne2 = ne * ne
     nf2 = nf * nf
     nef = ne * nf
-    # kappa A
-    a = _cross(tf, td2)
-    b = _cross(te, td2)
-    HA[0:3, 0:3] = (2 * kA * ttt - _outer(a, tt) - _outer(tt, a)) / ne2 \
-        - kA / (chi * ne2) * (eye - _outer(te, te)) + (_outer(kb, m2e) + _outer(m2e, kb)) / (4 * ne2)
-    HA[3:6, 3:6] = (2 * kA * ttt + _outer(b, tt) + _outer(tt, b)) / nf2 \
-        - kA / (chi * nf2) * (eye - _outer(tf, tf)) + (_outer(kb, m2f) + _outer(m2f, kb)) / (4 * nf2)
-    ef = -kA / (chi * nef) * (eye + _outer(te, tf)) \
-        + (2 * kA * ttt - _outer(a, tt) + _outer(tt, b) - _crossmat(td2)) / nef
-    HA[0:3, 3:6] = ef
-    HA[3:6, 0:3] = ef.T
-    HA[6, 6] = -0.5 * _dot(kb, m2e)
-    HA[7, 7] = -0.5 * _dot(kb, m2f)
-    c = (0.5 * _dot(kb, m1e) * tt - _cross(tf, m1e) / chi) / ne
-    HA[0:3, 6] = c
-    HA[6, 0:3] = c
-    c = (0.5 * _dot(kb, m1f) * tt - _cross(tf, m1f) / chi) / ne
-    HA[0:3, 7] = c
-    HA[7, 0:3] = c
-    c = (0.5 * _dot(kb, m1e) * tt + _cross(te, m1e) / chi) / nf
-    HA[3:6, 6] = c
-    HA[6, 3:6] = c
-    c = (0.5 * _dot(kb, m1f) * tt + _cross(te, m1f) / chi) / nf
-    HA[3:6, 7] = c
-    HA[7, 3:6] = c
-    # kappa B
-    a = _cross(tf, td1)
-    b = _cross(te, td1)
-    HB[0:3, 0:3] = (2 * kB * ttt + _outer(a, tt) + _outer(tt, a)) / ne2 \
-        - kB / (chi * ne2) * (eye - _outer(te, te)) - (_outer(kb, m1e) + _outer(m1e, kb)) / (4 * ne2)
-    HB[3:6, 3:6] = (2 * kB * ttt - _outer(b, tt) - _outer(tt, b)) / nf2 \
-        - kB / (chi * nf2) * (eye - _outer(tf, tf)) - (_outer(kb, m1f) + _outer(m1f, kb)) / (4 * nf2)
-    ef = -kB / (chi * nef) * (eye + _outer(te, tf)) \
-        + (2 * kB * ttt + _outer(a, tt) - _outer(tt, b) + _crossmat(td1)) / nef
-    HB[0:3, 3:6] = ef
-    HB[3:6, 0:3] = ef.T
-    HB[6, 6] = 0.5 * _dot(kb, m1e)
-    HB[7, 7] = 0.5 * _dot(kb, m1f)
-    c = (0.5 * _dot(kb, m2e) * tt - _cross(tf, m2e) / chi) / ne
-    HB[0:3, 6] = c
-    HB[6, 0:3] = c
-    c = (0.5 * _dot(kb, m2f) * tt - _cross(tf, m2f) / chi) / ne
-    HB[0:3, 7] = c
-    HB[7, 0:3] = c
-    c = (0.5 * _dot(kb, m2e) * tt + _cross(te, m2e) / chi) / nf
-    HB[3:6, 6] = c
-    HB[6, 3:6] = c
-    c = (0.5 * _dot(kb, m2f) * tt + _cross(te, m2f) / chi) / nf
-    HB[3:6, 7] = c
-    HB[7, 3:6] = c
-    return kb, chi, tt, kA, kB, gA, gB, HA, HB
+    # (e, e)
+    for p in range(3):
+        for q in range(3):
+            dl = 1.0 if p == q else 0.0
+            H[p, q] += w * (2 * k * tt[p] * tt[q] / ne2 - k / (chi * ne2) * (dl - te[p] * te[q]))
+            H[3 + p, 3 + q] += w * (2 * k * tt[p] * tt[q] / nf2
+                                    - k / (chi * nf2) * (dl - tf[p] * tf[q]))
+            ef = (-k / chi * (dl + te[p] * tf[q])
+                  + 2 * k * tt[p] * tt[q] - a[p] * tt[q] + tt[p] * b[q]) / nef
+            H[p, 3 + q] += w * ef
+            H[3 + q, p] += w * ef
+    _sym_block(H, 0, 0, -w / ne2, a, tt)
+    _sym_block(H, 0, 0, w / (4 * ne2), kb, pe)
+    _sym_block(H, 3, 3, w / nf2, b, tt)
+    _sym_block(H, 3, 3, w / (4 * nf2), kb, pf)
+    # - [tdp]x in the (e, f) block
+    wn = w / nef
+    H[0, 4] += wn * tdp[2]
+    H[0, 5] -= wn * tdp[1]
+    H[1, 3] -= wn * tdp[2]
+    H[1, 5] += wn * tdp[0]
+    H[2, 3] += wn * tdp[1]
+    H[2, 4] -= wn * tdp[0]
+    H[4, 0] += wn * tdp[2]
+    H[5, 0] -= wn * tdp[1]
+    H[3, 1] -= wn * tdp[2]
+    H[5, 1] += wn * tdp[0]
+    H[3, 2] += wn * tdp[1]
+    H[4, 2] -= wn * tdp[0]
+    H[6, 6] += w * (-0.5 * _dot(kb, pe))
+    H[7, 7] += w * (-0.5 * _dot(kb, pf))
+    ce = _cross(tf, qe)
+    cf = _cross(tf, qf)
+    de = _cross(te, qe)
+    df = _cross(te, qf)
+    for p in range(3):
+        v = w * (0.5 * kqe * tt[p] - ce[p] / chi) / ne
+        H[p, 6] += v
+        H[6, p] += v
+        v = w * (0.5 * kqf * tt[p] - cf[p] / chi) / ne
+        H[p, 7] += v
+        H[7, p] += v
+        v = w * (0.5 * kqe * tt[p] + de[p] / chi) / nf
+        H[3 + p, 6] += v
+        H[6, 3 + p] += v
+        v = w * (0.5 * kqf * tt[p] + df[p] / chi) / nf
+        H[3 + p, 7] += v
+        H[7, 3 + p] += v
+    return k
 
 
 @njit(cache=True)
-def _twist_derivs(te, tf, ne, nf, kb, chi, tt, want_hess):
-    """Derivatives of the twist m in the local variables [e, f, theta_e, theta_f]."""
-    g = np.zeros(8)
-    g[0:3] = kb / (2 * ne)
-    g[3:6] = kb / (2 * nf)
+def _twist(te, tf, ne, nf, chi, kb, tt, w, g, H, want_hess):
+    """Gradient of the twist m in the local variables into ``g``; ``w`` times its Hessian
+    added into ``H``."""
+    for p in range(3):
+        g[p] = kb[p] / (2 * ne)
+        g[3 + p] = kb[p] / (2 * nf)
     g[6] = -1.0
     g[7] = 1.0
-    H = np.zeros((8, 8))
+    if not want_hess or w == 0.0:
+        return
+    _sym_block(H, 0, 0, -w / (4 * ne * ne), kb, _add(te, tt))
+    _sym_block(H, 3, 3, -w / (4 * nf * nf), kb, _add(tf, tt))
+    s = w / (2 * ne * nf)
+    for p in range(3):
+        for q in range(3):
+            ef = -s * kb[p] * tt[q]
+            H[p, 3 + q] += ef
+            H[3 + q, p] += ef
+    c = 2.0 * s / chi  # (2 / chi) [te]x
+    H[0, 4] -= c * te[2]
+    H[0, 5] += c * te[1]
+    H[1, 3] += c * te[2]
+    H[1, 5] -= c * te[0]
+    H[2, 3] -= c * te[1]
+    H[2, 4] += c * te[0]
+    H[4, 0] -= c * te[2]
+    H[5, 0] += c * te[1]
+    H[3, 1] += c * te[2]
+    H[5, 1] -= c * te[0]
+    H[3, 2] -= c * te[1]
+    H[4, 2] += c * te[0]
+
+
+# local variable k of the vertex = sum of sign * stencil dof: e = x_i - x_{i-1},
+# f = x_{i+1} - x_i, theta_e, theta_f (second entry -1: none)
+_PLUS = np.array([4, 5, 6, 8, 9, 10, 3, 7])
+_MINUS = np.array([0, 1, 2, 4, 5, 6, -1, -1])
+
+
+@njit(cache=True)
+def _vertex(x, theta, t, le, d1, d2, i, mref, kbar, mbar, S, want_hess, G, Hl):
+    """Energy of vertex i; its gradient in the local variables into ``G[3]``; its Hessian in
+    the local variables into ``Hl`` (8, 8) if ``want_hess``."""
+    n = x.shape[0]
+    e = (i - 1) % n
+    te = _row(t, e)
+    tf = _row(t, i)
+    ne = le[e]
+    nf = le[i]
+    chi = 1.0 + _dot(te, tf)
+    kb = _mul(2.0 / chi, _cross(te, tf))
+    tt = _mul(1.0 / chi, _add(te, tf))
+    d1e = _row(d1, e)
+    d1f = _row(d1, i)
+    d2e = _row(d2, e)
+    d2f = _row(d2, i)
+    k1 = 0.5 * _dot(kb, _add(d1e, d1f))
+    k2 = 0.5 * _dot(kb, _add(d2e, d2f))
+    m = theta[i] - theta[e] + mref[i]
+    r0 = k1 - kbar[i, 0]
+    r1 = k2 - kbar[i, 1]
+    r2 = m - mbar[i]
+    sr0 = S[i, 0, 0] * r0 + S[i, 0, 1] * r1 + S[i, 0, 2] * r2
+    sr1 = S[i, 1, 0] * r0 + S[i, 1, 1] * r1 + S[i, 1, 2] * r2
+    sr2 = S[i, 2, 0] * r0 + S[i, 2, 1] * r1 + S[i, 2, 2] * r2
+    energy = 0.5 * (r0 * sr0 + r1 * sr1 + r2 * sr2)
     if want_hess:
-        a = te + tt
-        H[0:3, 0:3] = -(_outer(kb, a) + _outer(a, kb)) / (4 * ne * ne)
-        a = tf + tt
-        H[3:6, 3:6] = -(_outer(kb, a) + _outer(a, kb)) / (4 * nf * nf)
-        ef = (2.0 / chi * _crossmat(te) - _outer(kb, tt)) / (2 * ne * nf)
-        H[0:3, 3:6] = ef
-        H[3:6, 0:3] = ef.T
-    return g, H
-
-
-@njit(cache=True)
-def _to_stencil_vec(gl):
-    """Local gradient [e, f, th_e, th_f] -> stencil [x_{i-1}, th_e, x_i, th_f, x_{i+1}]."""
-    g = np.zeros(11)
-    g[0:3] = -gl[0:3]
-    g[3] = gl[6]
-    g[4:7] = gl[0:3] - gl[3:6]
-    g[7] = gl[7]
-    g[8:11] = gl[3:6]
-    return g
-
-
-@njit(cache=True)
-def _to_stencil_mat(Hl):
-    # C maps stencil dofs to local variables: w = C s.
-    C = np.zeros((8, 11))
-    for k in range(3):
-        C[k, k] = -1.0
-        C[k, 4 + k] = 1.0
-        C[3 + k, 4 + k] = -1.0
-        C[3 + k, 8 + k] = 1.0
-    C[6, 3] = 1.0
-    C[7, 7] = 1.0
-    return C.T @ Hl @ C
+        Hl[:, :] = 0.0
+    _curvature(te, tf, ne, nf, chi, kb, tt, d1e, d1f, _mul(-1.0, d2e), _mul(-1.0, d2f), sr0,
+               G[0], Hl, want_hess)
+    _curvature(te, tf, ne, nf, chi, kb, tt, d2e, d2f, d1e, d1f, sr1, G[1], Hl, want_hess)
+    _twist(te, tf, ne, nf, chi, kb, tt, sr2, G[2], Hl, want_hess)
+    for a in range(8):
+        G[3, a] = sr0 * G[0, a] + sr1 * G[1, a] + sr2 * G[2, a]
+    if want_hess:
+        for a in range(8):
+            for c in range(3):
+                w = S[i, c, 0] * G[0, a] + S[i, c, 1] * G[1, a] + S[i, c, 2] * G[2, a]
+                for b in range(8):
+                    Hl[a, b] += G[c, b] * w
+    return energy
 
 
 # ---------------------------------------------------------------- energy, gradient, Hessian
@@ -273,15 +334,17 @@ def energy_terms(x, theta, u, mref, lbar, kbar, mbar, S, ea):
         tot_s += es[j]
     for i in range(n):
         e = (i - 1) % n
-        chi = 1.0 + _dot(t[e], t[i])
-        kb = 2.0 * _cross(t[e], t[i]) / chi
-        k1 = 0.5 * _dot(kb, d1[e] + d1[i])
-        k2 = 0.5 * _dot(kb, d2[e] + d2[i])
-        m = theta[i] - theta[e] + mref[i]
-        r = np.array([k1 - kbar[i, 0], k2 - kbar[i, 1], m - mbar[i]])
-        sr = S[i] @ r
-        b = 0.5 * (r[0] * sr[0] + r[1] * sr[1])
-        w = 0.5 * r[2] * sr[2]
+        te = _row(t, e)
+        tf = _row(t, i)
+        kb = _mul(2.0 / (1.0 + _dot(te, tf)), _cross(te, tf))
+        r0 = 0.5 * _dot(kb, _add(_row(d1, e), _row(d1, i))) - kbar[i, 0]
+        r1 = 0.5 * _dot(kb, _add(_row(d2, e), _row(d2, i))) - kbar[i, 1]
+        r2 = theta[i] - theta[e] + mref[i] - mbar[i]
+        sr0 = S[i, 0, 0] * r0 + S[i, 0, 1] * r1 + S[i, 0, 2] * r2
+        sr1 = S[i, 1, 0] * r0 + S[i, 1, 1] * r1 + S[i, 1, 2] * r2
+        sr2 = S[i, 2, 0] * r0 + S[i, 2, 1] * r1 + S[i, 2, 2] * r2
+        b = 0.5 * (r0 * sr0 + r1 * sr1)
+        w = 0.5 * r2 * sr2
         ev[i] = b + w
         tot_b += b
         tot_t += w
@@ -293,61 +356,51 @@ def energy_grad_hess(x, theta, u, mref, lbar, kbar, mbar, S, ea, want_hess):
     """Total energy, gradient (4N,), and the local Hessians of the vertex stencils (N, 11, 11)
     and of the stretching stencils (N, 6, 6) (zeros unless ``want_hess``)."""
     n = x.shape[0]
+    nd = 4 * n
     t, le, d1, d2 = material_frames(x, theta, u)
-    grad = np.zeros(4 * n)
+    grad = np.zeros(nd)
     hv = np.zeros((n, 11, 11)) if want_hess else np.zeros((1, 11, 11))
     hs = np.zeros((n, 6, 6)) if want_hess else np.zeros((1, 6, 6))
+    G = np.empty((4, 8))
+    Hl = np.empty((8, 8))
     energy = 0.0
-    eye = np.eye(3)
     for j in range(n):
         s = le[j] / lbar[j] - 1.0
         energy += 0.5 * ea[j] * lbar[j] * s * s
-        ge = ea[j] * s * t[j]
         a = 4 * j
         b = 4 * ((j + 1) % n)
         for k in range(3):
-            grad[a + k] -= ge[k]
-            grad[b + k] += ge[k]
+            ge = ea[j] * s * t[j, k]
+            grad[a + k] -= ge
+            grad[b + k] += ge
         if want_hess:
-            He = ea[j] * (_outer(t[j], t[j]) / lbar[j] + s / le[j] * (eye - _outer(t[j], t[j])))
-            hs[j, 0:3, 0:3] = He
-            hs[j, 3:6, 3:6] = He
-            hs[j, 0:3, 3:6] = -He
-            hs[j, 3:6, 0:3] = -He
+            for p in range(3):
+                for q in range(3):
+                    tpq = t[j, p] * t[j, q]
+                    h = ea[j] * (tpq / lbar[j] + s / le[j] * ((1.0 if p == q else 0.0) - tpq))
+                    hs[j, p, q] = h
+                    hs[j, 3 + p, 3 + q] = h
+                    hs[j, p, 3 + q] = -h
+                    hs[j, 3 + p, q] = -h
     for i in range(n):
-        e = (i - 1) % n
-        # our kappa_2 = kb . d2avg is kA with m2 = d2; our kappa_1 = kb . d1avg is -kB with m1 = d1
-        kb, chi, tt, kA, kB, gA, gB, HA, HB = _kappa_derivs(
-            t[e], t[i], le[e], le[i], d1[e], d2[e], d1[i], d2[i], want_hess)
-        gm, Hm = _twist_derivs(t[e], t[i], le[e], le[i], kb, chi, tt, want_hess)
-        k1 = -kB
-        k2 = kA
-        m = theta[i] - theta[e] + mref[i]
-        r = np.array([k1 - kbar[i, 0], k2 - kbar[i, 1], m - mbar[i]])
-        sr = S[i] @ r
-        energy += 0.5 * (r[0] * sr[0] + r[1] * sr[1] + r[2] * sr[2])
-        G = np.empty((3, 8))
-        G[0] = -gB
-        G[1] = gA
-        G[2] = gm
-        gl = sr[0] * G[0] + sr[1] * G[1] + sr[2] * G[2]
-        gs = _to_stencil_vec(gl)
-        base = 4 * e
-        for k in range(11):
-            grad[(base + k) % (4 * n)] += gs[k]
-        if want_hess:
-            Hl = G.T @ S[i] @ G - sr[0] * HB + sr[1] * HA + sr[2] * Hm
-            hv[i] = _to_stencil_mat(Hl)
+        energy += _vertex(x, theta, t, le, d1, d2, i, mref, kbar, mbar, S, want_hess, G, Hl)
+        base = 4 * ((i - 1) % n)
+        for k in range(8):
+            grad[(base + _PLUS[k]) % nd] += G[3, k]
+            if _MINUS[k] >= 0:
+                grad[(base + _MINUS[k]) % nd] -= G[3, k]
+        if want_hess:  # stencil Hessian C^T Hl C
+            for k in range(8):
+                for m in range(8):
+                    h = Hl[k, m]
+                    hv[i, _PLUS[k], _PLUS[m]] += h
+                    if _MINUS[m] >= 0:
+                        hv[i, _PLUS[k], _MINUS[m]] -= h
+                    if _MINUS[k] >= 0:
+                        hv[i, _MINUS[k], _PLUS[m]] -= h
+                        if _MINUS[m] >= 0:
+                            hv[i, _MINUS[k], _MINUS[m]] += h
     return energy, grad, hv, hs
-
-
-@njit(cache=True)
-def _outer8(a, b):
-    m = np.empty((8, 8))
-    for i in range(8):
-        for j in range(8):
-            m[i, j] = a[i] * b[j]
-    return m
 
 
 # ---------------------------------------------------------------- assembly into banded storage
@@ -381,41 +434,60 @@ def scatter_banded(hv, hs, pos, bw, ab):
 
 
 @njit(cache=True)
+def _solve3(A, b):
+    """Solution of the 3x3 system A y = b (Cramer's rule; A well conditioned here)."""
+    c0 = (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1], A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2],
+          A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0])
+    det = A[0, 0] * c0[0] + A[0, 1] * c0[1] + A[0, 2] * c0[2]
+    r0 = (b[0], A[0, 1], A[0, 2])
+    r1 = (b[1], A[1, 1], A[1, 2])
+    r2 = (b[2], A[2, 1], A[2, 2])
+    y0 = _dot(r0, _cross(r1, r2))
+    r0 = (A[0, 0], b[0], A[0, 2])
+    r1 = (A[1, 0], b[1], A[1, 2])
+    r2 = (A[2, 0], b[2], A[2, 2])
+    y1 = _dot(r0, _cross(r1, r2))
+    r0 = (A[0, 0], A[0, 1], b[0])
+    r1 = (A[1, 0], A[1, 1], b[1])
+    r2 = (A[2, 0], A[2, 1], b[2])
+    y2 = _dot(r0, _cross(r1, r2))
+    return (y0 / det, y1 / det, y2 / det)
+
+
+@njit(cache=True)
 def retract_positions(x, dx):
     """Node positions after the increment ``dx`` (N, 3) read as a stretch plus a rotation of
     each edge (see ``RodState.retracted``; numpy twin: ``reference.retract_positions``)."""
     n = x.shape[0]
     en = np.empty((n, 3))
     Psum = np.zeros((3, 3))
+    gap = (0.0, 0.0, 0.0)
     for j in range(n):
         jn = (j + 1) % n
-        e = x[jn] - x[j]
-        le = np.sqrt(_dot(e, e))
-        t = e / le
-        de = dx[jn] - dx[j]
+        t, le = _edge(x, j, n)
+        de = (dx[jn, 0] - dx[j, 0], dx[jn, 1] - dx[j, 1], dx[jn, 2] - dx[j, 2])
         a = _dot(de, t)
-        w = _cross(t, de) / le
+        w = _mul(1.0 / le, _cross(t, de))
         th = np.sqrt(_dot(w, w))
         if th > 0.0:
-            k = w / th
+            k = _mul(1.0 / th, w)
             c = np.cos(th)
             s = np.sin(th)
-            tn = c * t + s * _cross(k, t) + (1.0 - c) * _dot(k, t) * k
+            tn = _axpy(c, t, _axpy(s, _cross(k, t), _mul((1.0 - c) * _dot(k, t), k)))
         else:
-            tn = t.copy()
-        en[j] = (le + a) * tn
+            tn = t
+        ej = _mul(le + a, tn)
+        _put(en, j, ej)
+        gap = _add(gap, ej)
         for p in range(3):
             for q in range(3):
                 Psum[p, q] += (1.0 if p == q else 0.0) - tn[p] * tn[q]
-    gap = np.zeros(3)
-    for j in range(n):
-        gap += en[j]
-    lam = np.linalg.solve(Psum, gap)
+    lam = _solve3(Psum, gap)
     out = np.empty((n, 3))
-    out[0] = x[0] + dx[0]
+    _put(out, 0, (x[0, 0] + dx[0, 0], x[0, 1] + dx[0, 1], x[0, 2] + dx[0, 2]))
     for j in range(n - 1):
-        ej = en[j]
-        tn = ej / np.sqrt(_dot(ej, ej))
-        corr = lam - _dot(tn, lam) * tn
-        out[j + 1] = out[j] + ej - corr
+        ej = _row(en, j)
+        tn = _mul(1.0 / np.sqrt(_dot(ej, ej)), ej)
+        corr = _axpy(-_dot(tn, lam), tn, lam)
+        _put(out, j + 1, _add(_row(out, j), _sub(ej, corr)))
     return out

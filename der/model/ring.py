@@ -125,10 +125,12 @@ def joint_stiffness(Kmat, la, lb, R):
 
 def _flat_frame(psi, roll):
     """Flat-ring frame (columns d1, d2, t) of an edge at in-plane angle psi, rolled by ``roll``."""
-    t = np.array([math.cos(psi), math.sin(psi), 0.0])
-    z = np.array([0.0, 0.0, 1.0])
-    d1 = math.cos(roll) * z + math.sin(roll) * np.cross(t, z)
-    return np.column_stack([d1, np.cross(t, d1), t])
+    c, s = math.cos(psi), math.sin(psi)
+    cr, sr = math.cos(roll), math.sin(roll)
+    t = np.array([c, s, 0.0])
+    d1 = np.array([sr * s, -sr * c, cr])  # cos(roll) z + sin(roll) t x z
+    d2 = np.array([cr * s, -cr * c, -sr])  # t x d1
+    return np.column_stack([d1, d2, t])
 
 
 def _rotvec_matrices(w):
@@ -275,7 +277,8 @@ def build_ring(scene) -> Ring:
     d = np.column_stack([np.cos(edges[:, 5]), np.sin(edges[:, 5]), np.zeros(N)])
     x = np.vstack([np.zeros(3), np.cumsum(lbar[:, None] * d, axis=0)[:-1]])
     x -= (vlen[:, None] * x).sum(0) / vlen.sum()
-    d1 = np.array([_flat_frame(p, ro)[:, 0] for p, ro in zip(edges[:, 5], edges[:, 6])])
+    ps, ro = edges[:, 5], edges[:, 6]  # d1 of _flat_frame(psi, roll)
+    d1 = np.column_stack([np.sin(ro) * np.sin(ps), -np.sin(ro) * np.cos(ps), np.cos(ro)])
     return Ring(sides=n, n_nodes=N, L=L, stiff=st, x0=x, d1_0=d1, lbar=lbar, vlen=vlen,
                 kbar=kbar, mbar=mbar, S=S, ea=ea, edge_label=edges[:, 4].astype(int),
                 joints=joints, side_start=np.array(side_start), edges_per_side=M,

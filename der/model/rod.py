@@ -116,11 +116,8 @@ class RodModel:
 
     def _bandwidth(self):
         n, nd = self.n, 4 * self.n
-        bw = 0
-        for i in range(n):
-            idx = self.pos[(4 * ((i - 1) % n) + np.arange(11)) % nd]
-            bw = max(bw, idx.max() - idx.min())
-        return int(bw)
+        idx = self.pos[(4 * ((np.arange(n)[:, None] - 1) % n) + np.arange(11)[None, :]) % nd]
+        return int((idx.max(1) - idx.min(1)).max())
 
     def set_rest(self, kbar, mbar):
         self.kbar, self.mbar = np.ascontiguousarray(kbar), np.ascontiguousarray(mbar)
@@ -145,9 +142,17 @@ class RodModel:
 
     def banded(self, hv, hs):
         """Upper banded storage (bw + 1, 4N) of the permuted Hessian from local Hessians."""
-        ab = np.zeros((self.bw + 1, 4 * self.n))
+        ab = np.zeros((self.bw + 1, 4 * self.n), order="F")  # LAPACK's layout: no copy there
         K.scatter_banded(hv, hs, self.pos, self.bw, ab)
         return ab
+
+    def quad(self, ab, p):
+        """``p . H p`` for the banded Hessian ``ab`` (:meth:`banded`) and ``p`` in dof order."""
+        from der.kernels.banded import matvec
+
+        pb = np.empty_like(p)
+        pb[self.pos] = p
+        return float(pb @ matvec(ab, pb))
 
     def csr(self, hv, hs):
         """The Hessian as a scipy CSR matrix in the natural dof order."""
@@ -171,15 +176,14 @@ class RodModel:
         """Orthonormal basis (4N, 6) of the infinitesimal rigid motions at state ``s``:
         translations, and rotations ``dx = w x x``, ``dtheta_j = w . t_j``."""
         n = self.n
-        B = np.zeros((4 * n, 6))
+        B = np.zeros((n, 4, 6))
         for a in range(3):
-            B[np.arange(n) * 4 + a, a] = 1.0
-        xc = s.x - s.x.mean(0)
-        for a in range(3):
-            w = np.zeros(3)
-            w[a] = 1.0
-            dx = np.cross(w, xc)
-            col = np.column_stack([dx, s.t @ w]).ravel()
-            B[:, 3 + a] = col
+            B[:, a, a] = 1.0
+        x, y, z = (s.x - s.x.mean(0)).T
+        B[:, 1, 3], B[:, 2, 3] = -z, y  # e_x x (x - c)
+        B[:, 0, 4], B[:, 2, 4] = z, -x  # e_y x (x - c)
+        B[:, 0, 5], B[:, 1, 5] = -y, x  # e_z x (x - c)
+        B[:, 3, 3:] = s.t
+        B = B.reshape(4 * n, 6)
         Q, _ = np.linalg.qr(B)
         return Q

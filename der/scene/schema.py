@@ -160,6 +160,7 @@ SCHEMA = {
         "seed": (number(integer=True, ge=0), 0),
         "perturbation": (NONNEG, 1e-3),
         "start": (choice("perturbed", "eigenvector"), "perturbed"),
+        "multilevel": (boolean, True),
     },
     "stability": {"n_eigs": (number(integer=True, ge=1), 8), "export_mode": (boolean, True)},
     "dynamics": {

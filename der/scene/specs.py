@@ -62,6 +62,7 @@ class RelaxSpec:
     seed: int            # seed of the symmetry-breaking perturbation
     perturbation: float  # perturbation amplitude / L
     start: str           # "perturbed" | "eigenvector"
+    multilevel: bool     # relax on coarser meshes first (der.runner.relax_scene)
 
 
 @dataclass(frozen=True)
@@ -173,6 +174,14 @@ class Scene:
     def kappa_0(self) -> float:
         """In-plane natural curvature magnitude, 1/m."""
         return 2 * math.pi * self.curvature.in_plane / self.ring.edge_length
+
+    def with_values(self, values: dict) -> "Scene":
+        """A new validated scene with each ``key: value`` of ``values`` set."""
+        from der.scene.parse import scene_from_dict
+        from der.scene.overrides import apply_overrides
+
+        return scene_from_dict(apply_overrides(self.data, list(values.items())), self.name,
+                               self.source)
 
     def with_value(self, key: str, value) -> "Scene":
         """A new validated scene with ``key`` (a path such as ``curvature.out_of_plane``) set."""

@@ -185,7 +185,7 @@ def take_step(model, mass, mass_b, s0, U0, v0, h, c, alpha, guess, max_newton=MA
             cf = cholesky_banded(ab, lower=False, check_finite=False)
         except LinAlgError:
             try:
-                cf, _ = factor(ab, 0.0, metric=mass_b)
+                cf, _, _ = factor(ab, 0.0, metric=mass_b)
             except LinAlgError:
                 return Step(False, iterations=it, reason="no positive definite shift")
             shifted = True

@@ -22,7 +22,8 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import cho_solve_banded, cholesky_banded, LinAlgError
+from scipy.linalg import LinAlgError
+from scipy.linalg.lapack import dpbtrf, dpbtrs
 
 
 @dataclass
@@ -37,34 +38,66 @@ class RelaxResult:
     escapes: int = 0     # saddle escapes along negative-curvature directions
     wall_time_s: float = 0.0
     history: list = field(default_factory=list)  # (energy, grad_norm, tau, step) per iteration
+    levels: list = field(default_factory=list)   # multilevel start (der.runner.relax_scene)
 
 
+_MODE = 1
+_F = 2.0
 THETA_WEIGHT = 1e-2  # metric weight of a twist dof per unit length, relative to a position dof
 
 
-def factor(ab, tau_rel=0.0, shift_floor=0.0, max_tries=60, metric=None):
+def cholesky(m):
+    """Upper banded Cholesky factor of ``m`` (F-ordered, overwritten), or None if ``m`` is not
+    positive definite (LAPACK stops at the first bad pivot: a failure costs less than a
+    success)."""
+    c, info = dpbtrf(m, lower=0, overwrite_ab=1)
+    return c if info == 0 else None
+
+
+def factor(ab, tau_rel=0.0, shift_floor=0.0, max_tries=60, metric=None, grow=10.0, jump=0.0):
     """Cholesky of ``ab + tau W + shift_floor D`` (banded; ``D = diag |H|``; ``W`` the diagonal
-    ``metric`` in banded order, default ``D``), raising ``tau`` from ``tau_rel`` until the
-    factorisation succeeds. Returns (factor, tau)."""
-    d = np.abs(ab[-1]).copy()
+    ``metric`` in banded order, default ``D``), raising ``tau`` from ``tau_rel`` by ``grow``
+    (after a first failure, to at least ``jump``) until the factorisation succeeds.
+    Returns (factor, tau, failures)."""
+    d = np.abs(ab[-1])
     d = np.maximum(d, 1e-12 * d.max())
     w = d if metric is None else metric
     tau = tau_rel
-    for _ in range(max_tries):
-        m = ab.copy()
+    for k in range(max_tries):
+        m = np.array(ab, order="F")
         m[-1] += tau * w + shift_floor * d
-        try:
-            return cholesky_banded(m, lower=False, check_finite=False), tau
-        except LinAlgError:
-            tau = 1e-8 if tau == 0.0 else tau * 10.0
+        c = cholesky(m)
+        if c is not None:
+            return c, tau, k
+        tau = max(1e-8 if tau == 0.0 else tau * grow, jump)
     raise LinAlgError("no positive definite shift found")
+
+
+def pin_gauge(model, s, ab):
+    """Add to the banded Hessian ``ab`` a stiff spring on the six rigid-body motions: node 0's
+    position, node 1's motion normal to edge 0, and edge 0's twist angle (the local gauge of the
+    continuation). Energy is invariant under rigid motions, so at an equilibrium the Hessian is
+    singular along them, and away from one its rotational part is indefinite by about the
+    gradient times the ring's size: either would make Cholesky fail or need a shift that damps
+    every Newton step. Steps are projected off the rigid modes anyway."""
+    k = float(np.abs(ab[-1]).max())
+    bw, pos = model.bw, model.pos
+    t0 = s.t[0]
+    for a in range(4):
+        ab[bw, pos[a]] += k
+    P = k * (np.eye(3) - np.outer(t0, t0))
+    for a in range(3):
+        for b in range(3):
+            i, j = pos[4 + a], pos[4 + b]
+            if i <= j:
+                ab[bw + i - j, j] += P[a, b]
 
 
 def _solve(model, c, g):
     """Solve with the permuted banded factor ``c`` a system in the natural dof order."""
     rhs = np.empty_like(g)
     rhs[model.pos] = g
-    y = cho_solve_banded((c, False), rhs, check_finite=False)
+    y, _ = dpbtrs(c, rhs, lower=0, overwrite_b=1)
     return y[model.pos]
 
 
@@ -134,6 +167,7 @@ def _newton(model, s, tol, max_iter, escape_saddles, deadline, chord_steps=4) ->
     hist = []
     escapes = 0
     lam = 0.0
+    lam_pd = 0.0  # a shift the Hessian was last seen to need to be positive definite
     E, g = model.energy_grad(s)
     W = np.empty(g.size)  # a mass-like metric: node weight its Voronoi length, edge its length
     W[model.pos] = np.column_stack([np.repeat(model.vlen[:, None], 3, 1),
@@ -149,9 +183,11 @@ def _newton(model, s, tol, max_iter, escape_saddles, deadline, chord_steps=4) ->
         _, _, hv, hs = model.local_hessians(s)
         ab = model.banded(hv, hs)
         floor = 8 * np.finfo(float).eps * np.abs(ab[-1]).max()
+        pinned = np.array(ab, order="F")
+        pin_gauge(model, s, pinned)
         if gn < max(tol, floor):
             try:  # a minimum? Cholesky with a shift that only lifts the rigid-body modes
-                factor(ab, 0.0, shift_floor=1e-10, max_tries=1)
+                factor(pinned, 0.0, max_tries=1)
                 minimum = True
             except LinAlgError:
                 minimum = False
@@ -172,12 +208,15 @@ def _newton(model, s, tol, max_iter, escape_saddles, deadline, chord_steps=4) ->
             return RelaxResult(s, False, "time_budget", "time budget spent", it, E, gn, escapes,
                                0.0, hist)
         it += 1
-        H = model.csr(hv, hs)
         for _ in range(40):
-            c, lam = factor(ab, lam, shift_floor=1e-12, metric=W)
+            c = cholesky(pinned) if lam == 0.0 else None  # a pure Newton step in the gauge
+            if c is None:
+                c, lam, fails = factor(ab, max(lam, lam_pd), shift_floor=1e-12, metric=W)
+                lam_pd = lam / 2 if fails else 0.0  # the shift needed is in (lam / 10, lam]
             p = -_solve(model, c, g)
-            p -= Q @ (Q.T @ p)
-            pred = g @ p + 0.5 * p @ (H @ p)
+            if lam > 0:  # the shift leaves the rigid part of the step arbitrary: remove it
+                p -= Q @ (Q.T @ p)
+            pred = g @ p + 0.5 * model.quad(ab, p)
             s2 = s.retracted(p)
             E2, g2 = model.energy_grad(s2)
             for _k in range(chord_steps):  # chord corrections with the same factor

@@ -34,3 +34,70 @@ def perturbation(n_nodes, seed=0, amplitude=1e-3, modes=4) -> np.ndarray:
 
 def perturbed_state(ring, seed=0, amplitude=1e-3) -> RodState:
     return flat_state(ring).moved(perturbation(ring.n_nodes, seed, amplitude))
+
+
+def _node_tangents(state, joints):
+    """Left and right unit tangents (N, 3) at each node: the bisector of the two edges at a
+    smooth vertex, each edge's own direction at a rigid joint (where the curve has a kink)."""
+    _, _, t, _ = state.directors()
+    tl, tr = np.roll(t, 1, axis=0), t.copy()
+    b = tl + tr
+    b /= np.linalg.norm(b, axis=1)[:, None]
+    smooth = np.ones(len(t), bool)
+    smooth[joints] = False
+    tl[smooth] = b[smooth]
+    tr[smooth] = b[smooth]
+    return tl, tr
+
+
+def _with_rest_lengths(x, lbar):
+    """Node positions whose edges keep the directions of ``x``'s but have the rest lengths,
+    the loop closed by the least-squares normal correction of ``RodState.retracted``."""
+    e = np.roll(x, -1, axis=0) - x
+    t = e / np.linalg.norm(e, axis=1)[:, None]
+    en = lbar[:, None] * t
+    P = np.eye(3)[None] - t[:, :, None] * t[:, None, :]
+    lam = np.linalg.solve(P.sum(0), en.sum(0))
+    en -= P @ lam
+    out = np.empty_like(x)
+    out[0] = x[0]
+    out[1:] = x[0] + np.cumsum(en[:-1], axis=0)
+    return out
+
+
+def prolong(coarse_ring, coarse_state, ring) -> RodState:
+    """A state of ``ring`` interpolated from ``coarse_state`` of ``coarse_ring``, the same ring
+    on a coarser mesh: node positions by cubic Hermite interpolation in rest arclength on each
+    coarse edge (tangents one-sided at rigid joints), material director d1 interpolated
+    linearly between coarse edge midpoints (never across a joint), reference twists taken on
+    the branch nearest the rest twist."""
+    sc = np.concatenate([[0.0], np.cumsum(coarse_ring.lbar)])  # coarse node arclength, closed
+    sf = np.concatenate([[0.0], np.cumsum(ring.lbar)[:-1]])
+    sf *= sc[-1] / (sf[-1] + ring.lbar[-1])
+    xc = coarse_state.x
+    nc = len(xc)
+    tl, tr = _node_tangents(coarse_state, coarse_ring.joints)
+    j = np.clip(np.searchsorted(sc, sf, side="right") - 1, 0, nc - 1)
+    h = coarse_ring.lbar[j]
+    u = ((sf - sc[j]) / h)[:, None]
+    jn = (j + 1) % nc
+    chord = np.linalg.norm(xc[jn] - xc[j], axis=1)[:, None]
+    h00, h10 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u
+    h01, h11 = -2 * u**3 + 3 * u**2, u**3 - u**2
+    x = h00 * xc[j] + h10 * chord * tr[j] + h01 * xc[jn] + h11 * chord * tl[jn]
+    x = _with_rest_lengths(x, ring.lbar)
+    # d1 at fine edge midpoints from coarse edge midpoints
+    d1c, _, _, _ = coarse_state.directors()
+    mc = 0.5 * (sc[:-1] + sc[1:])
+    mf = sf + 0.5 * ring.lbar * sc[-1] / (sf[-1] + ring.lbar[-1])
+    k = np.searchsorted(mc, mf) - 1  # coarse midpoints k and k + 1 bracket the fine one
+    a, b = k % nc, (k + 1) % nc
+    period = sc[-1]
+    w = ((mf - mc[a]) % period) / ((mc[b] - mc[a]) % period)
+    joint = np.zeros(nc, bool)
+    joint[coarse_ring.joints] = True
+    d1 = (1 - w)[:, None] * d1c[a] + w[:, None] * d1c[b]
+    across = joint[b]  # a joint at node b separates coarse edges a and b: take the fine edge's
+    after = ((mf - sc[b]) % period) < 0.5 * period
+    d1[across] = d1c[np.where(after[across], b[across], a[across])]
+    return RodState.from_positions(x, d1, mref_guess=ring.mbar.copy())
