@@ -186,13 +186,38 @@ def test_switched_branch_folds_near_0_52_and_0_46(square_branch):
     assert turns[:2] == pytest.approx([0.52, 0.46], abs=0.01)
 
 
-@pytest.mark.xfail(strict=True, reason="continuation turns back at the lower fold (0.4585) and "
-                   "retraces the unstable part: the branch ends 'returned' instead of reaching "
-                   "0.6; the fold is labelled 'branch' (see docs/results.md)")
 def test_switched_branch_passes_the_lower_fold(square_branch):
+    """On the perfect ring the lower turning point of path 2 is not a fold but a branch point:
+    the unstable middle part meets the stable lower part there (a pitchfork of the lower part,
+    seen from the bifurcating branch), t_lam = 0 with the index 1 on both sides and det K of the
+    same sign. Going straight on traced the middle part's mirror image (same U, same lam, which
+    looked like a retrace and ended 'returned'); the branch now leaves along the lower part.
+    Measured at 25 nodes: fold 0.523881, branch point 0.458476 (U 6.41392), U 2.73414 at 0.6
+    (imperfect rounded reference: about 2.71)."""
     _, _, br = square_branch
     assert br.completed, f"{br.status}: {br.message}"
-    assert [p.event for p in br.points if p.event in ("fold", "branch")] == ["fold", "fold"]
+    pts = br.points
+    ev = [(i, p) for i, p in enumerate(pts) if p.event in ("fold", "branch")]
+    assert [p.event for _, p in ev] == ["fold", "branch"]
+    i, bp = ev[1]
+    assert bp.turning and bp.lam == pytest.approx(0.4585, abs=0.002)
+    assert abs(bp.t_lam) < 1e-3 and abs(bp.min_eig) < 1e-5
+    assert pts[i - 1].index == 1 and pts[i - 1].det_sign == bp.det_sign
+    after = pts[i + 1:]
+    assert all(p.index == 0 for p in after)                  # the stable lower part
+    assert all(b.lam > a.lam and b.energy < a.energy for a, b in zip(after, after[1:]))
+    assert after[-1].lam == 0.6 and after[-1].energy == pytest.approx(2.734, abs=0.01)
+
+
+def test_second_branch_point_of_the_symmetric_path_is_recorded(square_branch):
+    """The index goes 0 -> 1 -> 2 on the symmetric path to 0.6: both branch points are listed,
+    the second located on the second eigenvalue (measured at 25 nodes: 0.219761, 0.348745)."""
+    main, bps, _ = square_branch
+    lam = [main.points[i].lam for i in bps]
+    assert lam == pytest.approx([0.2198, 0.3487], abs=0.002)
+    i = bps[1]
+    assert (main.points[i - 1].index, main.points[i + 1].index) == (1, 2)
+    assert abs(main.points[i].eigs[1]) < 1e-5
 
 
 # ------------------------------------------------------------------ (e) paths that stop

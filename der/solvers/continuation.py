@@ -20,13 +20,20 @@ alike). The predictor is the tangent, which solves the same matrix with right-ha
 ``(0, 0, 1)``. The step adapts to the corrector's iteration count; a step that fails is halved
 down to ``ds_min``, below which the path stops with a clear status and keeps what it computed.
 
-Events between two points: a **fold** where ``t_lam`` changes sign; a **branch** point where the
-number of negative eigenvalues changes while ``t_lam`` does not (a symmetry-breaking pitchfork).
-Both are refined by bisection in arclength and inserted into the path; at a branch point
-:func:`switch_branch` starts the bifurcating branch along the null eigenvector.
+Events between two points: a **fold** where ``t_lam`` changes sign and the sign of ``det K``
+(``(-1)^index``, exact from the LU where the eigenvalue count needs a tolerance) changes with it;
+a **branch** point where the number of negative eigenvalues changes while ``t_lam`` does not (a
+symmetry-breaking pitchfork), or where ``t_lam`` changes sign but ``det K`` does not (a *turning*
+branch point: the followed branch passes through a pitchfork of a more symmetric branch, its
+tangent there being the null eigenvector and ``t_lam = 0``; going straight on it traces its own
+mirror image, which looks like a retrace in (lam, U)). Events are refined by regula falsi in
+arclength and inserted into the path; at a branch point :func:`switch_branch` starts the
+bifurcating branch along the null eigenvector, and a followed branch leaves a turning branch
+point along the other branch (:meth:`Continuation.other_tangent`).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -53,6 +60,9 @@ class PathPoint:
     moment_twist: float | None = None   # bending: from the internal twisting moment
     newton: int = 0
     branch: int = 0
+    det_sign: int | None = None         # sign of det K = [[H, C^T], [C, 0]]: (-1)^(nc + index)
+    eigs: np.ndarray | None = None      # the lowest few eigenvalues (rigid modes set aside)
+    turning: bool = False               # a branch point where t_lam changes sign
 
 
 @dataclass
@@ -324,6 +334,29 @@ class Continuation:
             dq, dl = -dq, -dl
         return dq, dl
 
+    def other_tangent(self, bp, sense):
+        """At a turning branch point ``bp`` (``t_lam = 0``, the tangent ``t`` of the arriving
+        branch a null vector of H), the unit tangent of the other branch through it, with
+        ``sign(t_lam) = sense``, or None.
+
+        There the extended Jacobian ``J = [K | b]`` has a two-dimensional kernel, ``t`` and the
+        other branch's tangent; the latter is the kernel vector orthogonal to ``t``. With
+        ``t_lam = 1`` (the other branch crosses ``lam`` transversally) it solves
+        ``K z + psi sigma = -b``, ``t . z = -t_lam(bp)``, bordered by ``psi = (tq, 0)`` (the
+        null vector, for the missing range direction; ``sigma`` comes out ~0)."""
+        tq, tl = bp.tangent, bp.t_lam
+        _, _, bs, ok, b, _, _ = self._system(bp.state, bp.lam)
+        nd = bs.nd
+        psi = np.concatenate([tq, np.zeros(bs.nc)])
+        c = np.concatenate([self.w * tq, np.zeros(bs.nc)])
+        z, _ = bs.solve(psi, c, 0.0, -b, -tl)
+        dq = z[:nd]
+        if not np.all(np.isfinite(dq)):
+            return None
+        nrm = math.sqrt(self.w * dq @ dq + 1.0)
+        s = 1.0 if sense >= 0 else -1.0
+        return s * dq / nrm, s / nrm
+
     def correct(self, state, lam, tq, tlam, anchor=None, fixed_lam=None):
         """Newton on the bordered system from (state, lam). With ``fixed_lam`` the arclength
         row is replaced by ``lam = fixed_lam``. ``anchor`` = (q0, lam0) of the arclength
@@ -372,6 +405,26 @@ class Continuation:
                 return None
         return None
 
+    def det_sign(self, state, lam):
+        """Sign of ``det K`` (Hessian bordered by the local constraint rows) from its banded LU:
+        the signs of U's diagonal and the parity of the row interchanges. It is
+        ``(-1)^(n_constraints + index)``: the parity of the index without an eigenvalue tolerance,
+        exact wherever the LU is (a fold changes it, a turning branch point does not)."""
+        p = self.p
+        p.set(lam)
+        _, _, hv, hs = p.model.local_hessians(state)
+        rows = p.constraints(state, lam)
+        key = tuple((len(r[0]), int(r[0][0]), r[4]) for r in rows)
+        if self._bs_key != key:
+            self._bs = BorderedSolver(p.model, rows)
+            self._bs_key = key
+        bs = self._bs
+        bs.rows = rows
+        bs.factor(p.model.csr(hv, hs))
+        dia = bs.lu[bs.kl + bs.ku]
+        swaps = int(np.count_nonzero(bs.piv != np.arange(len(bs.piv))))
+        return int(np.prod(np.sign(dia))) * (-1 if swaps % 2 else 1)
+
     def point(self, state, lam, tq, tlam, it=0, branch=0):
         p = self.p
         pt = PathPoint(lam=lam, energy=p.energy(state, lam), state=state, t_lam=tlam,
@@ -379,7 +432,9 @@ class Continuation:
         if self.stability_fn is not None:
             st = self.stability_fn(state, lam)
             pt.stable, pt.index = st.stable, st.index
+            pt.eigs = np.asarray(st.eigenvalues, float)
             pt.min_eig = float(st.eigenvalues[0]) if len(st.eigenvalues) else None
+            pt.det_sign = self.det_sign(state, lam)
         if p.loads is not None:
             pt.moment, pt.moment_twist = self.moments(state, lam)
         return pt
@@ -408,7 +463,13 @@ class Continuation:
 
     def _run(self, state, lam0, stop, ds=0.02, ds_min=1e-5, ds_max=0.1, max_points=2000,
              direction=1.0, progress=None, branch=0, first_tangent=None, detect=True,
-             time_budget_s=900.0, home=None):
+             time_budget_s=900.0, home=None, switch_at_turns=False):
+        """``switch_at_turns``: at a turning branch point leave along the other branch through it
+        (:meth:`other_tangent`), in the sense of the turn (``lam`` goes back the way the followed
+        branch turned to), instead of going straight on into the branch's own mirror image. This
+        is what an imperfection that unfolds the pitchfork into a fold does (the paper's path 2
+        on the perfect square: the unstable middle part meets the stable lower part at such a
+        point); :func:`switch_branch` sets it."""
         t_start = time.perf_counter()
         p = self.p
         p.set(lam0)
@@ -421,6 +482,7 @@ class Continuation:
         pts = [self.point(state, lam0, tq, tl, branch=branch)]
         status, msg = "completed", f"reached {p.param} = {stop}"
         sgn = 1.0 if stop >= lam0 else -1.0
+        base = None  # the point the next step leaves from, when it is not pts[-1]
         while True:
             if len(pts) >= max_points:
                 status, msg = "max_points", f"{max_points} points"
@@ -428,7 +490,7 @@ class Continuation:
             if time.perf_counter() - t_start > time_budget_s:
                 status, msg = "time_budget", f"time budget {time_budget_s} s spent"
                 break
-            prev = pts[-1]
+            prev, base = (base if base is not None else pts[-1]), None
             res = None
             while ds >= ds_min:
                 qp = prev.state.q
@@ -471,6 +533,18 @@ class Continuation:
             if detect:
                 ev = self._events(prev, pt, tq, tl, ds)
                 pts.extend(ev)
+                turn = next((e for e in ev if e.turning), None)
+                t2 = self.other_tangent(turn, ntl) if turn is not None and switch_at_turns else None
+                if t2 is not None:
+                    # the next step leaves the branch point along the other branch; the events of
+                    # that step are measured from a copy carrying its tangent (the branch point's
+                    # own index is marginal, one eigenvalue being zero there)
+                    base = dataclasses.replace(turn, tangent=t2[0], t_lam=t2[1], index=None,
+                                               det_sign=None, eigs=None, event="")
+                    tq, tl = t2
+                    if progress is not None:
+                        progress(turn)
+                    continue
             pts.append(pt)
             tq, tl = ntq, ntl
             ds = min(ds_max, ds * (1.6 if it <= 3 else (1.0 if it <= 6 else 0.6)))
@@ -484,30 +558,84 @@ class Continuation:
         away, or back at one of its own earlier points (with the same index)?"""
         def dist(a, b):
             return abs(a.lam - b.lam) + abs(a.energy - b.energy) / max(1.0, abs(b.energy))
+
+        def near(a, b, tol):
+            # the same state, not a mirror image of it at the same (lam, U): the gauge is fixed,
+            # so the dofs compare directly (mirror images differ by O(1))
+            dq = a.state.q - b.state.q
+            return math.sqrt(self.w * dq @ dq) < tol
         far = max(dist(q, home) for q in pts)
-        if far > 0.05 and dist(pt, home) < 0.01:
+        if far > 0.05 and dist(pt, home) < 0.01 and near(pt, home, 0.2):
             return True
-        return any(dist(pt, q) < 1e-4 and q.index == pt.index for q in pts[:-20])
+        return any(dist(pt, q) < 1e-4 and q.index == pt.index and near(pt, q, 0.1)
+                   for q in pts[:-20])
 
     # ------------------------------------------------------------------ events
-    def _events(self, a, b, tq, tl, ds):
+    def _events(self, a, b, tq, tl, ds, depth=0):
+        """The events between the path points ``a`` and ``b`` (``b`` at arclength ``ds`` from
+        ``a`` along (tq, tl)), refined and in path order.
+
+        - ``t_lam`` changes sign and so does ``det K``: a **fold**;
+        - ``t_lam`` changes sign and ``det K`` does not: a **turning branch point** (the index
+          is the same on both sides; labelled "branch", ``turning=True``);
+        - ``t_lam`` keeps its sign and the index goes from ``ia`` to ``ib``: one **branch** point
+          per eigenvalue that crosses zero, each located on its own monitor (the ``k``-th lowest
+          eigenvalue, ``k`` from ``min(ia, ib)`` to ``max(ia, ib) - 1``): an index jump of two
+          records two events, also when two eigenvalues cross together.
+
+        A step that holds a fold and further crossings is split in two (up to three times) so
+        that each is located."""
+        fold = a.t_lam * b.t_lam < 0
+        known = a.index is not None and b.index is not None
+        cross = abs(a.index - b.index) if known else 0
+        if a.det_sign is not None and b.det_sign is not None:
+            parity = a.det_sign != b.det_sign
+        else:
+            parity = True  # no determinant (no stability): every turn is taken for a fold
+        if fold and cross >= 2 and depth < 3:
+            m = self._sub(a, tq, tl, 0.5 * ds)
+            if m is not None:
+                dq = b.state.q - m.state.q
+                ds2 = math.sqrt(self.w * dq @ dq + (b.lam - m.lam) ** 2)
+                return (self._events(a, m, tq, tl, 0.5 * ds, depth + 1)
+                        + self._events(m, b, m.tangent, m.t_lam, ds2, depth + 1))
         out = []
-        if a.t_lam * b.t_lam < 0:
+        if fold:
             r = self._refine(a, tq, tl, ds, lambda pt: pt.t_lam, "fold")
             if r is not None:
+                if not parity:
+                    # the index parity is unchanged (an index that differs by one here is one
+                    # eigenvalue within the tolerance of zero, at the branch point itself)
+                    r[1].event, r[1].turning = "branch", True
                 out.append(r)
-        elif (a.index is not None and b.index is not None and a.index != b.index):
-            r = self._refine(a, tq, tl, ds, lambda pt: pt.min_eig if pt.min_eig is not None
-                             else 0.0, "branch")
-            if r is not None:
-                out.append(r)
-        return out
+        elif known and cross:
+            lo = min(a.index, b.index)
+            for k in range(lo, lo + cross):
+                def eig_k(pt, k=k):
+                    e = pt.eigs
+                    return float(e[k]) if e is not None and len(e) > k else None
+                r = self._refine(a, tq, tl, ds, eig_k, "branch")
+                if r is not None:
+                    out.append(r)
+        out.sort(key=lambda r: r[0])
+        return [r[1] for r in out]
+
+    def _sub(self, a, tq, tl, sig):
+        """The path point at arclength ``sig`` from ``a`` along (tq, tl), with its stability."""
+        pred = a.state.retracted(sig * tq)
+        res = self.correct(pred, a.lam + sig * tl, tq, tl,
+                           anchor=(a.state.q + sig * tq, a.lam + sig * tl))
+        if res is None:
+            return None
+        ntq, ntl = self.tangent(res[0], res[1], (tq, tl))
+        return self.point(res[0], res[1], ntq, ntl, res[2], a.branch)
 
     def _refine(self, a, tq, tl, ds, f, kind, iters=12, xtol=1e-7):
-        """Locate a zero of the monitor between point ``a`` (arclength 0) and ``ds`` along the
-        tangent (tq, tl): ``t_lam`` for a fold, the lowest eigenvalue for a branch point. Regula
+        """Locate a zero of the monitor ``f`` between point ``a`` (arclength 0) and ``ds`` along
+        the tangent (tq, tl): ``t_lam`` for a fold, an eigenvalue for a branch point. Regula
         falsi with the Illinois modification, each trial point a corrector solve; stability is
-        computed only where the monitor needs it and at the refined point."""
+        computed only where the monitor needs it and at the refined point. Returns (arclength,
+        point) or None."""
         stab = self.stability_fn
 
         def at(sig):
@@ -523,23 +651,22 @@ class Continuation:
                 pt = self.point(res[0], res[1], ntq, ntl, res[2], a.branch)
             finally:
                 self.stability_fn = stab
-            val = pt.t_lam if kind == "fold" else pt.min_eig
-            return pt, val
+            return pt, f(pt)
 
         lo, hi = 0.0, ds
-        flo = a.t_lam if kind == "fold" else a.min_eig
+        flo = f(a)
         ptb, fhi = at(hi)
         if ptb is None or flo is None or fhi is None or flo * fhi > 0:
             return None
-        best, side = ptb, 0
+        best, side, best_sig = ptb, 0, hi
         for _ in range(iters):
             mid = (lo * fhi - hi * flo) / (fhi - flo)
             if not (lo < mid < hi):
                 mid = 0.5 * (lo + hi)
             pt, fm = at(mid)
-            if pt is None:
+            if pt is None or fm is None:
                 break
-            best = pt
+            best, best_sig = pt, mid
             if fm * flo > 0:
                 lo, flo = mid, fm
                 if side == -1:
@@ -553,11 +680,14 @@ class Continuation:
             if hi - lo < xtol:
                 break
         if kind == "fold" and stab is not None:
-            st = stab(best.state, best.lam)
+            self.p.set(best.lam)  # the stability function uses the model's current rest state,
+            st = stab(best.state, best.lam)  # which a failed trial may have left elsewhere
             best.stable, best.index = st.stable, st.index
+            best.eigs = np.asarray(st.eigenvalues, float)
             best.min_eig = float(st.eigenvalues[0]) if len(st.eigenvalues) else None
+            best.det_sign = self.det_sign(best.state, best.lam)
         best.event = kind
-        return best
+        return best_sig, best
 
 
 def _align(state, t_gauge):
@@ -608,4 +738,5 @@ def switch_branch(cont, bp, stop, ds=0.01, **kw):
     t_gauge = np.cross(*p._gauge_normals)
     s1 = _align(r.state, t_gauge)
     nt = cont.tangent(s1, lam1, (np.zeros(p.nd), direction))
+    kw.setdefault("switch_at_turns", True)
     return cont.run(s1, lam1, stop, ds=ds, first_tangent=nt, branch=bp.branch + 1, home=bp, **kw)
