@@ -658,27 +658,40 @@ class Continuation:
         ptb, fhi = at(hi)
         if ptb is None or flo is None or fhi is None or flo * fhi > 0:
             return None
-        best, side, best_sig = ptb, 0, hi
+        # the bracket's ends, with the monitor's own values (the Illinois step scales flo, fhi)
+        ends = {"hi": (hi, ptb, abs(fhi)), "lo": None}
+        side, failed = 0, 0
         for _ in range(iters):
             mid = (lo * fhi - hi * flo) / (fhi - flo)
             if not (lo < mid < hi):
                 mid = 0.5 * (lo + hi)
+            if failed:
+                # the corrector failed at the last trial: at a branch point the bordered matrix
+                # is singular and regula falsi lands on it; try beside it
+                mid = mid + (0.02 if failed % 2 else -0.02) * (hi - lo)
             pt, fm = at(mid)
             if pt is None or fm is None:
-                break
-            best, best_sig = pt, mid
+                failed += 1
+                if failed > 2:
+                    break
+                continue
+            failed = 0
             if fm * flo > 0:
                 lo, flo = mid, fm
+                ends["lo"] = (mid, pt, abs(fm))
                 if side == -1:
                     fhi *= 0.5
                 side = -1
             else:
                 hi, fhi = mid, fm
+                ends["hi"] = (mid, pt, abs(fm))
                 if side == 1:
                     flo *= 0.5
                 side = 1
             if hi - lo < xtol:
                 break
+        # the end of the bracket nearer the zero (never ``a`` itself, which is on the path)
+        best_sig, best, _ = min((e for e in ends.values() if e is not None), key=lambda e: e[2])
         if kind == "fold" and stab is not None:
             self.p.set(best.lam)  # the stability function uses the model's current rest state,
             st = stab(best.state, best.lam)  # which a failed trial may have left elsewhere

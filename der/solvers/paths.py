@@ -68,12 +68,33 @@ def trace_parameter_path(scene, ring, model, param, start, stop, ds=0.01, ds_min
                     max_points=max_points, progress=progress, time_budget_s=time_budget_s)
     out = [main]
     if switch and stability:
-        for bp in [p for p in main.points if p.event == "branch"]:
+        for bp in _stability_branch_points(main.points):
             br = switch_branch(cont, bp, stop, ds=ds, ds_min=ds_min, ds_max=ds_max,
                                max_points=max_points, progress=progress,
                                time_budget_s=time_budget_s)
             if br is not None:
                 out.append(br)
+    return out
+
+
+def _stability_branch_points(points):
+    """The branch points where the path loses or regains stability (index 0 on one side, 1 on
+    the other): the supercritical pitchforks that :func:`switch_branch` enters by energy
+    minimisation. Elsewhere (index 1 -> 2, ...) minimisation would land on some stable branch
+    unrelated to the branch point. Two events at one point (two eigenvalues crossing together)
+    are tried once."""
+    out = []
+    plain = [i for i, p in enumerate(points) if not p.event or p.event == "end"]
+    for i, p in enumerate(points):
+        if p.event != "branch":
+            continue
+        before = [points[j].index for j in plain if j < i]
+        after = [points[j].index for j in plain if j > i]
+        if not before or not after or {before[-1], after[0]} != {0, 1}:
+            continue
+        if out and abs(out[-1].lam - p.lam) < 1e-6:
+            continue
+        out.append(p)
     return out
 
 
