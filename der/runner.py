@@ -331,14 +331,22 @@ def run_bending(scene, out_dir) -> int:
                     "free_index": None if st is None else st.index,
                     "on_top": _signature(ring, r.state), "state": r.state,
                     **(_contact_summary(scene, ring, r.state) if r.converged else {})})
+            distinct = _distinct_stable(states)
+
+            def group(s):
+                # the symmetry group (index in distinct_stable_states) of a stable state
+                d = next((d for d in distinct if s["free_stable"] and d["on_top"] == s["on_top"]
+                          and abs(d["U_L_GJ"] - s["free_U_L_GJ"])
+                          <= 1e-6 * abs(s["free_U_L_GJ"])), None)
+                return "" if d is None else d["group"]
             out.write_csv("stable_states.csv", ["theta", "theta_pi", "kind", "U_L_GJ_loaded",
                                                 "free_converged", "free_U_L_GJ", "free_stable",
-                                                "free_index", "on_top", "self_contact"],
+                                                "free_index", "on_top", "symmetry_group",
+                                                "self_contact"],
                           [[s["theta"], s["theta_pi"], s["kind"], s["U_L_GJ_loaded"],
                             s["free_converged"], s["free_U_L_GJ"], s["free_stable"],
-                            s["free_index"], s["on_top"], s.get("self_contact", "")]
+                            s["free_index"], s["on_top"], group(s), s.get("self_contact", "")]
                            for s in states])
-            distinct = _distinct_stable(states)
             summary.update({
                 "bend_status": bend.status, "bend_message": bend.message,
                 "bend_completed": bend.completed, "bend_points": len(bend.points),
@@ -369,8 +377,9 @@ def run_bending(scene, out_dir) -> int:
                                title=f"{scene.name}: U L/GJ = {d['U_L_GJ']:.4f}")
     if bend is not None:
         print(f"{scene.name}: bending {bend.status}; {len(bend.points)} points; stable states "
-              + ", ".join(f"U L/GJ = {d['U_L_GJ']:.5f} ({d['on_top']})"
-                          for d in summary["distinct_stable_states"])
+              + ", ".join(f"U L/GJ = {d['U_L_GJ']:.5f} ({d['on_top']}"
+                          + ("" if d["image_of"] is None else f", image of {d['image_of']}")
+                          + ")" for d in summary["distinct_stable_states"])
               + f"; {time.perf_counter() - t0:.1f} s")
     else:
         print(f"{scene.name}: {ramp.message}")
@@ -378,7 +387,10 @@ def run_bending(scene, out_dir) -> int:
 
 
 def _distinct_stable(states, rtol=1e-6):
-    """Stable free states, told apart by energy and by which sides lie on top."""
+    """Stable free states, told apart by energy and by which sides lie on top (as the paper
+    does: +-+- and -+-+ are listed both). Each also gets ``image_of``: the index in this list
+    of the first state it is a symmetry image of (same energy, congruent: see
+    :func:`_congruent`), or None; and ``group``: that index, or its own."""
     out = []
     for s in states:
         if not s["free_stable"]:
@@ -386,9 +398,27 @@ def _distinct_stable(states, rtol=1e-6):
         if any(abs(d["U_L_GJ"] - s["free_U_L_GJ"]) <= rtol * abs(s["free_U_L_GJ"])
                and d["on_top"] == s["on_top"] for d in out):
             continue
+        image = next((i for i, d in enumerate(out)
+                      if d["image_of"] is None
+                      and abs(d["U_L_GJ"] - s["free_U_L_GJ"]) <= rtol * abs(s["free_U_L_GJ"])
+                      and _congruent(d["_src"]["state"].x, s["state"].x)), None)
         out.append({"U_L_GJ": s["free_U_L_GJ"], "on_top": s["on_top"], "theta_pi": s["theta_pi"],
-                    "self_contact": s.get("self_contact"), "_src": s})
+                    "self_contact": s.get("self_contact"), "image_of": image,
+                    "group": len(out) if image is None else image, "_src": s})
     return out
+
+
+def _congruent(xa, xb, tol=1e-5):
+    """Whether two states (node positions / L) are images of each other under a rigid motion, a
+    mirror reflection and a relabelling of the nodes (a rotation or reversal of the ring): their
+    sorted pairwise node distances agree to ``tol``. The test is necessary; with equal energies
+    it tells symmetry images from different states in practice (these differ by 1e-2 or more,
+    relaxed states are accurate to ~1e-8)."""
+    from scipy.spatial.distance import pdist
+
+    if len(xa) != len(xb):
+        return False
+    return float(np.abs(np.sort(pdist(xa)) - np.sort(pdist(xb))).max()) < tol
 
 
 def _write_state_vtp(out, scene, ring, model, state, name):

@@ -149,6 +149,37 @@ def test_bending_reports_two_stable_states(bending):
     assert energies == pytest.approx([5.13077, 5.29443], abs=2e-5)
 
 
+def test_bending_groups_symmetry_images(bending):
+    """Stable states stay listed by which sides lie on top (the paper tells +-+- and -+-+
+    apart); those that are images of each other share a group (at 30 nodes +-+- and -+-+, both
+    5.29525, are one group), so that the groups are the two physical states."""
+    _, _, summary = bending[31]
+    d = summary["distinct_stable_states"]
+    for s in d:
+        if s["image_of"] is not None:
+            ref = d[s["image_of"]]
+            assert ref["image_of"] is None and ref["on_top"] != s["on_top"]
+            assert ref["U_L_GJ"] == pytest.approx(s["U_L_GJ"], rel=1e-6)
+            assert s["group"] == s["image_of"]
+    firsts = [s for s in d if s["image_of"] is None]
+    assert sorted(round(s["U_L_GJ"], 5) for s in firsts) == pytest.approx([5.13077, 5.29443],
+                                                                          abs=2e-5)
+
+
+def test_congruent_states_are_told_apart_from_different_ones():
+    from der.runner import _congruent
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(40, 3))
+    c, s_ = math.cos(0.7), math.sin(0.7)
+    R = np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1]]) @ np.diag([1, 1, -1])  # turn and mirror
+    image = np.roll(x[::-1], 7, axis=0) @ R.T + 0.3                          # and relabel
+    assert _congruent(x, image)
+    y = x.copy()
+    y[3] += 1e-3
+    assert not _congruent(x, y)
+
+
 # ------------------------------------------------------------------ (d) branch switching
 
 @pytest.fixture(scope="module")
