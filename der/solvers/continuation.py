@@ -357,6 +357,25 @@ class Continuation:
         s = 1.0 if sense >= 0 else -1.0
         return s * dq / nrm, s / nrm
 
+    def _leave_turn(self, bp, sense, ds):
+        """The tangent to leave the turning branch point ``bp`` along: the half of the other
+        branch through it with the lower index (one eigenvalue crosses zero there, so one half is
+        one index lower: the stable one where there is one, which a ring loaded slowly follows),
+        measured at a trial step ``ds`` each way; on a tie (or without stability) the half with
+        ``sign(t_lam) = sense``."""
+        t = self.other_tangent(bp, 1.0)
+        if t is None:
+            return None
+        best = None
+        for sgn in (1.0, -1.0):
+            ts = (sgn * t[0], sgn * t[1])
+            pt = self._sub(bp, ts[0], ts[1], ds) if self.stability_fn is not None else None
+            idx = pt.index if pt is not None and pt.index is not None else math.inf
+            key = (idx, 0 if ts[1] * sense > 0 else 1)
+            if best is None or key < best[0]:
+                best = (key, ts)
+        return best[1]
+
     def correct(self, state, lam, tq, tlam, anchor=None, fixed_lam=None):
         """Newton on the bordered system from (state, lam). With ``fixed_lam`` the arclength
         row is replaced by ``lam = fixed_lam``. ``anchor`` = (q0, lam0) of the arclength
@@ -465,11 +484,11 @@ class Continuation:
              direction=1.0, progress=None, branch=0, first_tangent=None, detect=True,
              time_budget_s=900.0, home=None, switch_at_turns=False):
         """``switch_at_turns``: at a turning branch point leave along the other branch through it
-        (:meth:`other_tangent`), in the sense of the turn (``lam`` goes back the way the followed
-        branch turned to), instead of going straight on into the branch's own mirror image. This
-        is what an imperfection that unfolds the pitchfork into a fold does (the paper's path 2
-        on the perfect square: the unstable middle part meets the stable lower part at such a
-        point); :func:`switch_branch` sets it."""
+        (:meth:`other_tangent`), on its half of lower index (:meth:`_leave_turn`), instead of
+        going straight on into the followed branch's own mirror image. This is what an
+        imperfection that unfolds the pitchfork does (the paper's path 2 on the perfect square:
+        the unstable middle part meets the stable lower part at such a point);
+        :func:`switch_branch` sets it."""
         t_start = time.perf_counter()
         p = self.p
         p.set(lam0)
@@ -534,7 +553,7 @@ class Continuation:
                 ev = self._events(prev, pt, tq, tl, ds)
                 pts.extend(ev)
                 turn = next((e for e in ev if e.turning), None)
-                t2 = self.other_tangent(turn, ntl) if turn is not None and switch_at_turns else None
+                t2 = self._leave_turn(turn, ntl, ds) if turn is not None and switch_at_turns else None
                 if t2 is not None:
                     # the next step leaves the branch point along the other branch; the events of
                     # that step are measured from a copy carrying its tangent (the branch point's
