@@ -61,6 +61,11 @@ def _penalty(model, constraints, sigma):
                          shape=(nd, nd)).tocsr()
 
 
+def hmv_dense(hmv, nd):
+    """The dense matrix of the operator ``hmv`` (for the rare dense fallback)."""
+    return np.column_stack([hmv(e) for e in np.eye(nd)])
+
+
 def _add_banded(model, ab, P):
     P = P.tocoo()
     i, j = model.pos[P.row], model.pos[P.col]
@@ -75,15 +80,22 @@ def _stability(model, state, n_eigs, want_vectors, neg_tol, constraints=None, n_
     from scipy.linalg import LinAlgError, cho_solve_banded, cholesky_banded
     from scipy.sparse.linalg import LinearOperator, eigsh
 
+    from der.kernels.banded import matvec
+
     _, _, hv, hs = model.local_hessians(state)
-    H = model.csr(hv, hs)
-    H = 0.5 * (H + H.T)
     ab = model.banded(hv, hs)
     if constraints:
         P = _penalty(model, constraints, 1e4 * float(np.abs(ab[-1]).max()))
-        H = H + P
         _add_banded(model, ab, P)
-    nd = H.shape[0]
+    nd = ab.shape[1]
+    pos = model.pos
+
+    def hmv(v):  # H v from the band, in the natural dof order
+        r = np.empty(nd)
+        r[pos] = np.ravel(v)
+        return matvec(ab, r)[pos]
+
+    H = LinearOperator((nd, nd), matvec=hmv, dtype=float)
     k = min(n_eigs + n_rigid, nd - 2)
     # a shift below every eigenvalue, proven by a successful Cholesky of H - sigma I
     scale = max(1.0, float(np.abs(ab[-1]).max()) * 1e-9)
@@ -120,12 +132,12 @@ def _stability(model, state, n_eigs, want_vectors, neg_tol, constraints=None, n_
                 break
         sigma -= 1e-3 * abs(sigma)
         c = chol(sigma)
-    pos = model.pos
 
     def op(v):
         r = np.empty_like(v)
         r[pos] = v
         return cho_solve_banded((c, False), r, check_finite=False)[pos]
+
 
     from scipy.sparse.linalg import ArpackNoConvergence
 
@@ -143,7 +155,7 @@ def _stability(model, state, n_eigs, want_vectors, neg_tol, constraints=None, n_
                 raise
             from scipy.linalg import eigh  # dense fallback: exact, O(nd^3), rare
 
-            w, V = eigh(H.toarray(), subset_by_index=(0, k - 1))
+            w, V = eigh(hmv_dense(hmv, nd), subset_by_index=(0, k - 1))
     # a fixed sign for every mode: its largest component positive
     big = np.argmax(np.abs(V), axis=0)
     V = V * np.sign(V[big, np.arange(V.shape[1])])

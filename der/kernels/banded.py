@@ -18,3 +18,48 @@ def matvec(ab, x):
             y[i] += v * x[j]
             y[j] += v * x[i]
     return y
+
+
+@njit(cache=True)
+def scatter_bordered(hv, hs, perm, ridx, rval, rptr, kl, ku, ab):
+    """LAPACK general band storage ``ab`` (2 kl + ku + 1, n), ``ab[kl + ku + i - j, j] = K[i, j]``,
+    of ``K = [[H, C^T], [C, 0]]`` permuted by ``perm`` (index -> banded position): ``H`` from
+    the local Hessians (vertex stencils ``hv``, stretching stencils ``hs``, as
+    ``der.kernels.rod.energy_grad_hess`` returns them) and the constraint rows in CSR form
+    (``ridx[rptr[r]:rptr[r + 1]]`` dof indices, ``rval`` coefficients)."""
+    n = hv.shape[0]
+    nd = 4 * n
+    off = kl + ku
+    ab[:, :] = 0.0
+    for i in range(n):
+        base = 4 * ((i - 1) % n)
+        for a in range(11):
+            ra = perm[(base + a) % nd]
+            for b in range(11):
+                cb = perm[(base + b) % nd]
+                ab[off + ra - cb, cb] += hv[i, a, b]
+    for j in range(n):
+        for a in range(6):
+            ra = perm[4 * ((j + a // 3) % n) + a % 3]
+            for b in range(6):
+                cb = perm[4 * ((j + b // 3) % n) + b % 3]
+                ab[off + ra - cb, cb] += hs[j, a, b]
+    for r in range(len(rptr) - 1):
+        pr = perm[nd + r]
+        for k in range(rptr[r], rptr[r + 1]):
+            pc = perm[ridx[k]]
+            ab[off + pr - pc, pc] += rval[k]
+            ab[off + pc - pr, pr] += rval[k]
+
+
+@njit(cache=True)
+def matvec_general(ab, kl, ku, x):
+    """``K x`` for ``K`` in the general band storage of :func:`scatter_bordered`."""
+    n = ab.shape[1]
+    off = kl + ku
+    y = np.zeros(n)
+    for j in range(n):
+        xj = x[j]
+        for i in range(max(0, j - ku), min(n, j + kl + 1)):
+            y[i] += ab[off + i - j, j] * xj
+    return y

@@ -39,7 +39,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse as sp
 
 from der.model.ring import rest_quantities
 
@@ -225,33 +224,38 @@ class BorderedSolver:
         self.perm = np.empty(self.nd + self.nc, dtype=int)
         self.perm[np.array(order)] = np.arange(len(order))  # index -> banded position
         self.rows = rows
+        self.kl = self.ku = None
 
-    def factor(self, H):
-        from scipy.linalg.lapack import dgbtrf
+    def factor(self, hv, hs):
+        """Factor K from the local Hessians ``hv``, ``hs`` and the current ``rows``."""
+        from der.kernels.banded import scatter_bordered
 
-        rr, cc, vv = [], [], []
-        Hc = H.tocoo()
-        rr.append(Hc.row)
-        cc.append(Hc.col)
-        vv.append(Hc.data)
-        for r, (idx, val, _, _, _) in enumerate(self.rows):
-            k = np.full(len(idx), self.nd + r)
-            rr += [k, idx]
-            cc += [idx, k]
-            vv += [val, val]
-        i = self.perm[np.concatenate(rr)]
-        j = self.perm[np.concatenate(cc)]
-        v = np.concatenate(vv)
+        ridx = np.concatenate([r[0] for r in self.rows]).astype(np.int64)
+        rval = np.concatenate([r[1] for r in self.rows]).astype(float)
+        rptr = np.concatenate([[0], np.cumsum([len(r[0]) for r in self.rows])]).astype(np.int64)
+        if self.kl is None:  # the band of K: fixed by the stencils and the rows' places
+            n, nd = hv.shape[0], self.nd
+            vi = (4 * ((np.arange(n)[:, None] - 1) % n) + np.arange(11)[None, :]) % nd
+            pv = self.perm[vi]
+            w = int((pv.max(1) - pv.min(1)).max())
+            rr = np.repeat(self.perm[nd + np.arange(self.nc)], np.diff(rptr))
+            w = max(w, int(np.abs(rr - self.perm[ridx]).max()))
+            self.kl = self.ku = w
+        kl = ku = self.kl
         n = self.nd + self.nc
-        kl = ku = int(np.abs(i - j).max())
-        rows = 2 * kl + ku + 1
-        # duplicates summed by bincount on the flat index (much faster than np.add.at)
-        ab = np.bincount((kl + ku + i - j) * n + j, weights=v, minlength=rows * n)
-        ab = ab.reshape(rows, n)
-        lu, piv, info = dgbtrf(ab, kl, ku)
-        self.lu, self.piv, self.kl, self.ku, self.info = lu, piv, kl, ku, info
-        self.K = sp.csr_matrix((v, (np.concatenate(rr), np.concatenate(cc))), shape=(n, n))
+        ab = np.empty((2 * kl + ku + 1, n), order="F")
+        scatter_bordered(hv, hs, self.perm, ridx, rval, rptr, kl, ku, ab)
+        self.ab = ab  # K (gbtrf factors a copy)
+        lu, piv, info = self._dgbtrf(ab, kl, ku)
+        self.lu, self.piv, self.info = lu, piv, info
         return info == 0
+
+    def K_matvec(self, z):
+        from der.kernels.banded import matvec_general
+
+        zp = np.empty_like(z)
+        zp[self.perm] = z
+        return matvec_general(self.ab, self.kl, self.ku, zp)[self.perm]
 
     def solve_K(self, r):
         from scipy.linalg.lapack import dgbtrs
@@ -271,7 +275,7 @@ class BorderedSolver:
             return y - xb * s_, s_
         z, s_ = once(r, rlast)
         # one step of iterative refinement against the full bordered matrix
-        res = r - (self.K @ z + b * s_)
+        res = r - (self.K_matvec(z) + b * s_)
         resl = rlast - (c @ z + d * s_)
         dz, ds_ = once(res, resl)
         return z + dz, s_ + ds_
@@ -301,7 +305,6 @@ class Continuation:
         p = self.p
         p.set(lam)
         E, g, hv, hs = p.model.local_hessians(state)
-        H = p.model.csr(hv, hs)
         rows = p.constraints(state, lam)
         key = tuple((len(r[0]), int(r[0][0]), r[4]) for r in rows)
         if self._bs_key != key:
@@ -309,7 +312,7 @@ class Continuation:
             self._bs_key = key
         bs = self._bs
         bs.rows = rows
-        ok = bs.factor(H)
+        ok = bs.factor(hv, hs)
         if glam is None:
             glam = p.g_lam(state, lam)
         self._glam = glam
@@ -439,7 +442,7 @@ class Continuation:
             self._bs_key = key
         bs = self._bs
         bs.rows = rows
-        bs.factor(p.model.csr(hv, hs))
+        bs.factor(hv, hs)
         dia = bs.lu[bs.kl + bs.ku]
         swaps = int(np.count_nonzero(bs.piv != np.arange(len(bs.piv))))
         return int(np.prod(np.sign(dia))) * (-1 if swaps % 2 else 1)
