@@ -128,3 +128,23 @@ def test_rigid_modes_are_null_directions_at_any_state(build, key):
     assert np.allclose(B.T @ B, np.eye(6), atol=1e-12)
     _, g = model.energy_grad(s)
     assert np.abs(B.T @ g).max() < 1e-8 * np.abs(g).max()
+
+
+@pytest.mark.parametrize("name", ["square-I", "square-slots-90-45", "square-I-reference",
+                                  "hexagon-II"])
+def test_rest_state_kernel_matches_its_numpy_twin(name):
+    """The numba rest state (curvature, twist, stiffness) equals the numpy twin (the joints'
+    stiffness to the round-off of its central-difference Jacobian, h = 1e-6)."""
+    from der.model.ring import rest_quantities, rest_quantities_numpy
+
+    from conftest import SCENES as SCENE_DIR
+    from der.model.ring import build_ring
+    from der.scene import load_scene
+
+    ring = build_ring(load_scene(SCENE_DIR / f"{name}.toml", ["mesh.nodes_per_edge=12"]))
+    for kn, k0 in ((0.0, 0.0), (0.7, 0.1), (1.9, -0.3)):
+        a = rest_quantities(ring.geo, kn, k0)
+        b = rest_quantities_numpy(ring.geo, kn, k0)
+        np.testing.assert_allclose(a[0], b[0], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(a[1], b[1], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(a[2], b[2], rtol=1e-8, atol=1e-8 * np.abs(b[2]).max())

@@ -161,7 +161,24 @@ def _rest_from_rotations(R):
 def rest_quantities(geo, out_of_plane, in_plane):
     """Rest curvature ``kbar`` (N, 2), twist ``mbar`` (N,) and vertex stiffness ``S`` (N, 3, 3)
     of a ring's discretisation ``geo`` (``Ring.geo``) for the dimensionless natural curvatures
-    ``out_of_plane`` = kappa_n L / (2 pi) and ``in_plane`` = kappa_0 L / (2 pi)."""
+    ``out_of_plane`` = kappa_n L / (2 pi) and ``in_plane`` = kappa_0 L / (2 pi) (numba kernel
+    ``der.kernels.rest.rest_state``; :func:`rest_quantities_numpy` is its twin)."""
+    from der.kernels.rest import rest_state
+
+    N = len(geo["lbar"])
+    if "joint_of" not in geo:
+        jo = np.full(N, -1, dtype=np.int64)
+        jo[geo["joints"]] = np.arange(len(geo["joints"]))
+        geo["joint_of"] = jo
+    k1 = geo["k1c"] + in_plane * geo["k1i"]
+    k2 = out_of_plane * geo["k2o"]
+    jr = geo["joint_rot"] if len(geo["joints"]) else np.zeros((1, 3, 3))
+    return rest_state(geo["lbar"], geo["vlen"], k1, k2, geo["joint_of"],
+                      np.ascontiguousarray(jr), geo["Kmat"], 1e-6)
+
+
+def rest_quantities_numpy(geo, out_of_plane, in_plane):
+    """Numpy twin of :func:`rest_quantities`."""
     lbar, vlen = geo["lbar"], geo["vlen"]
     N = len(lbar)
     k1 = geo["k1c"] + in_plane * geo["k1i"]
