@@ -128,7 +128,7 @@ def _stability(model, state, n_eigs, want_vectors, neg_tol, constraints=None, n_
                 fail = mid
             else:
                 sigma, c = mid, cm
-            if fail - sigma < 1e-3 * abs(sigma):
+            if fail - sigma < 0.1 * abs(sigma):
                 break
         sigma -= 1e-3 * abs(sigma)
         c = chol(sigma)
