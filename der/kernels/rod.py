@@ -156,6 +156,16 @@ def _sym_block(H, r0, c0, s, a, b):
 
 
 @njit(cache=True)
+def _cross_block(H, s, a):
+    """H[e, f] += s [a]x (the cross-product matrix) and H[f, e] += its transpose."""
+    for p, q, r in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):  # [a]x[p, q] = -a[r], [a]x[q, p] = a[r]
+        H[p, 3 + q] -= s * a[r]
+        H[q, 3 + p] += s * a[r]
+        H[3 + q, p] -= s * a[r]
+        H[3 + p, q] += s * a[r]
+
+
+@njit(cache=True)
 def _curvature(te, tf, ne, nf, chi, kb, tt, pe, pf, qe, qf, w, g, H, want_hess):
     """A curvature ``k = kb . (pe + pf) / 2`` of the vertex, with ``p`` a material director that
     turns with the twist angle as ``dp/dtheta = -q`` (``k2``: p = d2, q = d1; ``k1``: p = d1,
@@ -194,20 +204,7 @@ def _curvature(te, tf, ne, nf, chi, kb, tt, pe, pf, qe, qf, w, g, H, want_hess):
     _sym_block(H, 0, 0, w / (4 * ne2), kb, pe)
     _sym_block(H, 3, 3, w / nf2, b, tt)
     _sym_block(H, 3, 3, w / (4 * nf2), kb, pf)
-    # - [tdp]x in the (e, f) block
-    wn = w / nef
-    H[0, 4] += wn * tdp[2]
-    H[0, 5] -= wn * tdp[1]
-    H[1, 3] -= wn * tdp[2]
-    H[1, 5] += wn * tdp[0]
-    H[2, 3] += wn * tdp[1]
-    H[2, 4] -= wn * tdp[0]
-    H[4, 0] += wn * tdp[2]
-    H[5, 0] -= wn * tdp[1]
-    H[3, 1] -= wn * tdp[2]
-    H[5, 1] += wn * tdp[0]
-    H[3, 2] += wn * tdp[1]
-    H[4, 2] -= wn * tdp[0]
+    _cross_block(H, -w / nef, tdp)
     H[6, 6] += w * (-0.5 * _dot(kb, pe))
     H[7, 7] += w * (-0.5 * _dot(kb, pf))
     ce = _cross(tf, qe)
@@ -249,19 +246,7 @@ def _twist(te, tf, ne, nf, chi, kb, tt, w, g, H, want_hess):
             ef = -s * kb[p] * tt[q]
             H[p, 3 + q] += ef
             H[3 + q, p] += ef
-    c = 2.0 * s / chi  # (2 / chi) [te]x
-    H[0, 4] -= c * te[2]
-    H[0, 5] += c * te[1]
-    H[1, 3] += c * te[2]
-    H[1, 5] -= c * te[0]
-    H[2, 3] -= c * te[1]
-    H[2, 4] += c * te[0]
-    H[4, 0] -= c * te[2]
-    H[5, 0] += c * te[1]
-    H[3, 1] += c * te[2]
-    H[5, 1] -= c * te[0]
-    H[3, 2] -= c * te[1]
-    H[4, 2] += c * te[0]
+    _cross_block(H, 2.0 * s / chi, te)
 
 
 # local variable k of the vertex = sum of sign * stencil dof: e = x_i - x_{i-1},

@@ -298,10 +298,9 @@ class Continuation:
         self._glam = None
 
     # ------------------------------------------------------------------ building blocks
-    def _system(self, state, lam, glam=None):
-        """Everything one Newton iteration needs. ``glam`` (dg/dlam) may be passed in: within
-        one corrector it changes little, and an approximate bordering column costs the Newton
-        iteration its quadratic rate only in the parameter direction."""
+    def _factored(self, state, lam):
+        """Energy, gradient, local Hessians and the factored bordered matrix at (state, lam):
+        (E, g, hv, hs, BorderedSolver, factorisation succeeded)."""
         p = self.p
         p.set(lam)
         E, g, hv, hs = p.model.local_hessians(state)
@@ -312,7 +311,15 @@ class Continuation:
             self._bs_key = key
         bs = self._bs
         bs.rows = rows
-        ok = bs.factor(hv, hs)
+        return E, g, hv, hs, bs, bs.factor(hv, hs)
+
+    def _system(self, state, lam, glam=None):
+        """Everything one Newton iteration needs. ``glam`` (dg/dlam) may be passed in: within
+        one corrector it changes little, and an approximate bordering column costs the Newton
+        iteration its quadratic rate only in the parameter direction."""
+        p = self.p
+        E, g, hv, hs, bs, ok = self._factored(state, lam)
+        rows = bs.rows
         if glam is None:
             glam = p.g_lam(state, lam)
         self._glam = glam
@@ -432,17 +439,7 @@ class Continuation:
         the signs of U's diagonal and the parity of the row interchanges. It is
         ``(-1)^(n_constraints + index)``: the parity of the index without an eigenvalue tolerance,
         exact wherever the LU is (a fold changes it, a turning branch point does not)."""
-        p = self.p
-        p.set(lam)
-        _, _, hv, hs = p.model.local_hessians(state)
-        rows = p.constraints(state, lam)
-        key = tuple((len(r[0]), int(r[0][0]), r[4]) for r in rows)
-        if self._bs_key != key:
-            self._bs = BorderedSolver(p.model, rows)
-            self._bs_key = key
-        bs = self._bs
-        bs.rows = rows
-        bs.factor(hv, hs)
+        bs = self._factored(state, lam)[4]
         dia = bs.lu[bs.kl + bs.ku]
         swaps = int(np.count_nonzero(bs.piv != np.arange(len(bs.piv))))
         return int(np.prod(np.sign(dia))) * (-1 if swaps % 2 else 1)
