@@ -181,7 +181,10 @@ def run_scene(scene, out_dir) -> int:
             stab = ""
             if "stable" in summary:
                 stab = f", {'stable' if summary['stable'] else 'unstable'} (index {summary['index']})"
-            print(f"{scene.name}: {verdict}{stab}, {r.iterations} Newton iterations, "
+            coarse = "".join(f" +{lv['iterations']} at {lv['nodes_per_edge']}"
+                             for lv in r.levels[:-1])
+            print(f"{scene.name}: {verdict}{stab}, {r.iterations} Newton iterations"
+                  f"{f' ({coarse.strip()} nodes per edge first)' if coarse else ''}, "
                   f"{r.wall_time_s:.2f} s")
         if scene.dynamics is not None:
             from der.solvers.dynamics import run_dynamics
