@@ -113,6 +113,62 @@ def test_sparsity_pattern(name):
     assert len(set(layout.bcrow) | set(np.nonzero(pattern[:n].any(1))[0])) == n
 
 
+@pytest.mark.parametrize("name", sorted(PROBLEMS))
+def test_block_system_matches_pattern_twin(name):
+    """The fused kernel (all segments and conditions, block form) against the per-segment
+    kernel plus ``boundary.conditions`` in pattern order."""
+    problem, which, layout, z, p = _small_system(name)
+    res, vals, _ = col.evaluate(problem, layout, z, p, which)
+    bl = col.system(problem, layout, z, p, which)
+    np.testing.assert_allclose(bl.res, res, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(bl.dense(), layout.matrix(vals, bordered=False).toarray(),
+                               rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(bl.dpar, vals[len(vals) - layout.n:], rtol=1e-13, atol=1e-13)
+
+
+@pytest.mark.parametrize("name", sorted(PROBLEMS))
+def test_abd_solver_matches_dense_solve(name):
+    """Staircase LU of G_z and of the bordered matrix (every kind of pivot component) against
+    numpy's dense solve."""
+    problem, which, layout, z, p = _small_system(name, seed=4)
+    _, vals, _ = col.evaluate(problem, layout, z, p, which)
+    bl = col.system(problem, layout, z, p, which)
+    n = layout.n
+    rng = np.random.default_rng(5)
+    b = rng.normal(size=n)
+    A = layout.matrix(vals, bordered=False).toarray()
+    np.testing.assert_allclose(col.AbdLU(bl).solve(b), np.linalg.solve(A, b),
+                               rtol=1e-8, atol=1e-8 * np.abs(np.linalg.solve(A, b)).max())
+    done = 0
+    for i in (0, 3, 14, n // 2, n - 3, n):
+        Bm = layout.bordered(vals, i).toarray()
+        if np.linalg.cond(Bm) > 1e10:        # a random point: some components cannot pivot
+            continue
+        b = rng.normal(size=n + 1)
+        x = np.linalg.solve(Bm, b)
+        np.testing.assert_allclose(col.AbdLU(bl, i).solve(b), x, rtol=1e-8,
+                                   atol=1e-8 * np.abs(x).max())
+        done += 1
+    assert done >= 4
+
+
+def test_abd_solver_reports_a_singular_matrix():
+    problem, which, layout, z, p = _small_system("quarter-II")
+    bl = col.system(problem, layout, z, p, which)
+    bl.C[2] = 0.0                                  # block 2 rows vanish: exactly singular
+    with pytest.raises(RuntimeError):
+        col.AbdLU(bl)
+
+
+@pytest.mark.parametrize("name", sorted(PROBLEMS))
+def test_diagnostics_kernel_matches_numpy_twins(name):
+    problem, which, layout, z, p = _small_system(name, seed=6)
+    errs, U = col.diagnose(problem, layout, z, p, which)
+    for e, en in zip(errs, col.interval_errors_numpy(problem, layout, z, p, which)):
+        np.testing.assert_allclose(e, en, rtol=1e-12, atol=1e-14)
+    assert U == pytest.approx(col.energy_numpy(problem, layout, z, p, which), rel=1e-12)
+
+
 def test_flat_ring_is_the_solution_at_zero():
     problem = square_quarter(ALPHA, BETA)
     s = solve(problem, 0.0)

@@ -119,3 +119,175 @@ def segment_residual(x, Y, xi, k0, cn_a, cn_b, a, b, kappa, want_jac):
                 A[i, c, c] -= 1.0
                 B[i, c, c] += 1.0
     return R, A, B, Rk, F, Ym
+
+
+@numba.njit(cache=True)
+def system(X, Z, sstart, xi, k0, cn_a, cn_b, a, b, kappa, dkap,
+           s_idx, s_val, Ma, Mb, c0, ck, end_kind, end_vec, end_dp, Lc, want_jac):
+    """Residual and structured Jacobian of the whole collocation system (all segments and
+    conditions in one call), in the block form the ABD solver of ``der.bvp._abd`` takes.
+
+    Parameters
+    ----------
+    X : (N,) all mesh nodes, segment after segment (``sstart`` (m + 1,) first node of each).
+    Z : (N, 13) nodal values (the flat unknown vector reshaped).
+    xi, k0, cn_a, cn_b : (m,) segment data.  kappa : kappa_n L / 2 pi.
+    dkap : 1.0 if kappa is the continued parameter (d/dparam of the kappa terms), else 0.0.
+    s_idx, s_val : (ns,) start conditions ``Z[0, s_idx] - s_val``.
+    Ma, Mb, c0, ck : (m - 1, 13, 13), (m - 1, 13) interface conditions
+        ``Ma ya_{j+1} + Mb yb_j - c0 - kappa ck``.
+    end_kind : 0 free quarter end, 1 bending end (``end_vec`` the end quaternion, ``end_dp`` its
+        d/dparam rows), 2 full-ring closure (``end_vec[:3]`` gauge position, ``Lc`` (4, 4) the
+        left multiplication by conj(gauge q)).
+
+    Returns
+    -------
+    res : (13 N,) rows ordered as in ``collocation.Layout`` (start, block 0, ..., end).
+    T0 : (ns, 13) d(start rows)/dY_0.
+    C : (N - 1, 13, 26) block k: d(rows of block k)/d(Y_k, Y_{k+1}) (a collocation interval or
+        an interface).
+    Te : (13 - ns, 13) d(end rows)/dY_{N-1}.
+    dpar : (13 N,) d res / d param.
+    """
+    N = X.shape[0]
+    m = sstart.shape[0] - 1
+    ns = s_idx.shape[0]
+    ne = NY - ns
+    n = N * NY
+    res = np.empty(n)
+    dpar = np.zeros(n)
+    nb = N - 1 if want_jac else 0
+    C = np.zeros((nb, NY, 2 * NY))
+    T0 = np.zeros((ns, NY))
+    Te = np.zeros((ne, NY))
+    F = np.empty((N, NY)); Fk = np.empty((N, NY)); JJ = np.empty((N, NY, NY))
+    fm = np.empty(NY); fkm = np.empty(NY); Jm = np.empty((NY, NY)); ymk = np.empty(NY)
+    ym = np.empty(NY)
+    for r in range(ns):
+        res[r] = Z[0, s_idx[r]] - s_val[r]
+        T0[r, s_idx[r]] = 1.0
+    for j in range(m):
+        i0, i1 = sstart[j], sstart[j + 1]
+        for i in range(i0, i1):
+            _point(X[i], Z[i], xi[j], k0[j], cn_a[j], cn_b[j], a, b, kappa, F[i], Fk[i], JJ[i],
+                   want_jac)
+        for i in range(i0, i1 - 1):
+            r0 = ns + NY * i
+            h = X[i + 1] - X[i]
+            for c in range(NY):
+                ym[c] = 0.5 * (Z[i, c] + Z[i + 1, c]) - 0.125 * h * (F[i + 1, c] - F[i, c])
+            _point(0.5 * (X[i] + X[i + 1]), ym, xi[j], k0[j], cn_a[j], cn_b[j], a, b, kappa,
+                   fm, fkm, Jm, want_jac)
+            for c in range(NY):
+                res[r0 + c] = Z[i + 1, c] - Z[i, c] - h / 6.0 * (F[i, c] + 4.0 * fm[c] + F[i + 1, c])
+                ymk[c] = -0.125 * h * (Fk[i + 1, c] - Fk[i, c])
+            for c in range(NY):
+                acc = fkm[c]
+                for d in range(NY):
+                    acc += Jm[c, d] * ymk[d]
+                dpar[r0 + c] = -h / 6.0 * (Fk[i, c] + 4.0 * acc + Fk[i + 1, c]) * dkap
+            if want_jac:
+                for c in range(NY):
+                    for d in range(NY):
+                        sa = 0.0; sb = 0.0
+                        for e in range(NY):
+                            sa += Jm[c, e] * JJ[i, e, d]
+                            sb += Jm[c, e] * JJ[i + 1, e, d]
+                        C[i, c, d] = -h / 6.0 * (JJ[i, c, d] + 2.0 * Jm[c, d] + 0.5 * h * sa)
+                        C[i, c, NY + d] = -h / 6.0 * (JJ[i + 1, c, d] + 2.0 * Jm[c, d] - 0.5 * h * sb)
+                    C[i, c, c] -= 1.0
+                    C[i, c, NY + c] += 1.0
+        if j < m - 1:                       # interface j: block of the last node of segment j
+            k = i1 - 1
+            r0 = ns + NY * k
+            for c in range(NY):
+                acc = -c0[j, c] - kappa * ck[j, c]
+                for d in range(NY):
+                    acc += Ma[j, c, d] * Z[k + 1, d] + Mb[j, c, d] * Z[k, d]
+                res[r0 + c] = acc
+                dpar[r0 + c] = -ck[j, c] * dkap
+                if want_jac:
+                    for d in range(NY):
+                        C[k, c, d] = Mb[j, c, d]
+                        C[k, c, NY + d] = Ma[j, c, d]
+    e = ns + NY * (N - 1)
+    y = Z[N - 1]
+    if end_kind == 0:
+        comps = (0, 1, 7, 5)
+        for r in range(4):
+            res[e + r] = y[comps[r]]
+            Te[r, comps[r]] = 1.0
+        res[e + 4] = y[9] - y[10]; Te[4, 9] = 1.0; Te[4, 10] = -1.0
+        res[e + 5] = y[11] + y[12]; Te[5, 11] = 1.0; Te[5, 12] = 1.0
+        res[e + 6] = y[9] * y[9] + y[11] * y[11] - 0.5; Te[6, 9] = 2 * y[9]; Te[6, 11] = 2 * y[11]
+    elif end_kind == 1:
+        comps = (0, 1, 7)
+        for r in range(3):
+            res[e + r] = y[comps[r]]
+            Te[r, comps[r]] = 1.0
+        for r in range(4):
+            res[e + 3 + r] = y[9 + r] - end_vec[r]
+            Te[3 + r, 9 + r] = 1.0
+            dpar[e + 3 + r] = end_dp[r]
+    else:
+        for r in range(3):
+            res[e + r] = y[6 + r] - end_vec[r]
+            Te[r, 6 + r] = 1.0
+        for r in range(3):
+            acc = 0.0
+            for c in range(4):
+                acc += Lc[r + 1, c] * y[9 + c]
+                Te[3 + r, 9 + c] = Lc[r + 1, c]
+            res[e + 3 + r] = acc
+    return res, T0, C, Te, dpar
+
+
+@numba.njit(cache=True)
+def diagnostics(X, Z, sstart, xi, k0, cn_a, cn_b, a, b, kappa, t1, t2):
+    """Interval errors and the energy integral of a discrete solution.
+
+    Returns ``err`` (N - 1,): the relative collocation residual ``|S' - f(S)| / (1 + |f|)`` of the
+    cubic Hermite interpolant at the interior Lobatto points ``t1``, ``t2`` (max over the two
+    points and the components; 0 on the interface blocks), and ``E = sum_j xi_j int_0^1 e ds``
+    (Simpson on every interval, e = alpha (k1 - k0)^2 + beta (k2 - kn)^2 + k3^2).
+    """
+    N = X.shape[0]
+    m = sstart.shape[0] - 1
+    err = np.zeros(N - 1)
+    F = np.empty((N, NY)); Fk = np.empty((N, NY)); J = np.empty((NY, NY))
+    f = np.empty(NY); fk = np.empty(NY); S = np.empty(NY); dS = np.empty(NY)
+    total = 0.0
+    for j in range(m):
+        i0, i1 = sstart[j], sstart[j + 1]
+        for i in range(i0, i1):
+            _point(X[i], Z[i], xi[j], k0[j], cn_a[j], cn_b[j], a, b, kappa, F[i], Fk[i], J, False)
+        seg = 0.0
+        for i in range(i0, i1 - 1):
+            h = X[i + 1] - X[i]
+            emax = 0.0
+            for t in (t1, t2, 0.5):
+                h00 = 2 * t**3 - 3 * t**2 + 1; h10 = t**3 - 2 * t**2 + t
+                h01 = -2 * t**3 + 3 * t**2; h11 = t**3 - t**2
+                d00 = (6 * t**2 - 6 * t) / h; d01 = -d00
+                d10 = 3 * t**2 - 4 * t + 1; d11 = 3 * t**2 - 2 * t
+                for c in range(NY):
+                    S[c] = h00 * Z[i, c] + h10 * h * F[i, c] + h01 * Z[i + 1, c] + h11 * h * F[i + 1, c]
+                    dS[c] = d00 * Z[i, c] + d01 * Z[i + 1, c] + d10 * F[i, c] + d11 * F[i + 1, c]
+                s = X[i] + h * t
+                if t == 0.5:
+                    kn = kappa * (cn_a[j] + (cn_b[j] - cn_a[j]) * s)
+                    em = a * (S[3] - k0[j]) ** 2 + b * (S[4] - kn) ** 2 + S[5] ** 2
+                    continue
+                _point(s, S, xi[j], k0[j], cn_a[j], cn_b[j], a, b, kappa, f, fk, J, False)
+                for c in range(NY):
+                    r = abs(dS[c] - f[c]) / (1.0 + abs(f[c]))
+                    if r > emax:
+                        emax = r
+            err[i] = emax
+            kn0 = kappa * (cn_a[j] + (cn_b[j] - cn_a[j]) * X[i])
+            kn1 = kappa * (cn_a[j] + (cn_b[j] - cn_a[j]) * X[i + 1])
+            e0 = a * (Z[i, 3] - k0[j]) ** 2 + b * (Z[i, 4] - kn0) ** 2 + Z[i, 5] ** 2
+            e1 = a * (Z[i + 1, 3] - k0[j]) ** 2 + b * (Z[i + 1, 4] - kn1) ** 2 + Z[i + 1, 5] ** 2
+            seg += h / 6.0 * (e0 + 4.0 * em + e1)
+        total += xi[j] * seg
+    return err, total

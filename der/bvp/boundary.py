@@ -201,3 +201,52 @@ def conditions(problem, ya, yb, param, which="kappa"):
     out = rows.arrays()
     assert out[0].shape == (NY * m,), out[0].shape
     return out
+
+
+@functools.lru_cache(maxsize=256)
+def kernel_data(problem):
+    """The conditions as constant arrays for ``der.bvp._kernels.system`` (its numpy twin is
+    :func:`conditions`; the tests compare them).
+
+    Returns a dict: ``s_idx``, ``s_val`` (start rows ``ya_0[s_idx] - s_val``), ``Ma``, ``Mb``,
+    ``c0``, ``ck`` (interfaces, stacked), ``end_kind`` (0 free quarter end, 1 bending end, 2
+    closure), ``gauge_p`` (3,), ``Lc`` (4, 4) and the segment arrays ``xi``, ``k0``, ``cn_a``,
+    ``cn_b``.
+    """
+    m = problem.m
+    if problem.model == "quarter":
+        s_idx = np.array([1, 5, 6, 8, 10, 11], np.int64)
+        s_val = np.zeros(6)
+        end_kind = 0 if problem.load == "free" else 1
+    else:
+        s_idx = np.arange(IP, IQ + 4, dtype=np.int64)
+        s_val = np.r_[problem.gauge_p, problem.gauge_q].astype(float)
+        end_kind = 2
+    blocks = [_interface_block(problem, j) for j in range(m - 1)]
+    stack = lambda i, shape: (np.array([b[i] for b in blocks]) if blocks else np.zeros(shape))
+    conj = np.array([1.0, -1.0, -1.0, -1.0])
+    segs = problem.segments
+    out = {"s_idx": s_idx, "s_val": s_val,
+           "Ma": stack(0, (0, NY, NY)), "Mb": stack(1, (0, NY, NY)),
+           "c0": stack(2, (0, NY)), "ck": stack(3, (0, NY)), "end_kind": end_kind,
+           "gauge_p": np.asarray(problem.gauge_p, float),
+           "Lc": qmul_left(np.asarray(problem.gauge_q, float) * conj),
+           "xi": np.array([s.xi for s in segs]), "k0": np.array([s.k0 for s in segs]),
+           "cn_a": np.array([s.cn_a for s in segs]), "cn_b": np.array([s.cn_b for s in segs])}
+    for v in out.values():
+        if isinstance(v, np.ndarray):
+            v.setflags(write=False)
+    return out
+
+
+def end_values(problem, param, which):
+    """``(end_vec (4,), end_dp (4,))`` of the end conditions at ``param`` for the kernel: the bending
+    end quaternion and its d/dparam rows (zero unless ``which == "theta"``), or the gauge
+    position for the full ring."""
+    if problem.model == "full":
+        return np.r_[problem.gauge_p, 0.0], np.zeros(4)
+    if problem.load == "bend":
+        theta = param if which == "theta" else problem.theta
+        q, dq = bend_quaternion(theta)
+        return q, (-dq if which == "theta" else np.zeros(4))
+    return np.zeros(4), np.zeros(4)

@@ -14,8 +14,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from der.bvp import _kernels
-from der.bvp.boundary import conditions, n_start_conditions, sparsity
+from der.bvp import _abd, _kernels
+from der.bvp.boundary import conditions, end_values, kernel_data, n_start_conditions, sparsity
 from der.bvp.equations import NY, energy_density
 
 PERMC = "NATURAL"   # the pattern is banded by construction (see Layout)
@@ -61,13 +61,31 @@ class Layout:
             bcrow.append(self.crow[j] + ncol[j] + np.arange(NY))
         bcrow.append(self.crow[-1] + ncol[-1] + np.arange(NY * m - nstart - NY * (m - 1)))
         self.bcrow = np.concatenate(bcrow)
-        self._build_pattern()
+        self.X = np.concatenate(self.meshes)                 # all nodes, in ring order
+        self.sstart = np.r_[0, np.cumsum(M)].astype(np.int64)   # first node of each segment
+        self.weights = self._l2_weights()
+        self._pattern = False
 
     def like(self, meshes):
         """A layout for other meshes of the same problem."""
         return Layout(meshes, self.scales, self.nstart, self.bc_mask)
 
+    @property
+    def rows(self):
+        self._build_pattern()
+        return self._rows
+
+    @property
+    def cols(self):
+        self._build_pattern()
+        return self._cols
+
     def _build_pattern(self):
+        """COO pattern and CSC permutations of the sparse form (built on first use: the
+        solver itself uses the block form of ``system`` and ``AbdLU``)."""
+        if self._pattern:
+            return
+        self._pattern = True
         r13 = np.arange(NY)
         rr, cc = [], []
         for j in range(self.m):
@@ -83,18 +101,17 @@ class Layout:
         n = self.n
         rr.append(np.arange(n)); cc.append(np.full(n, n))                   # d/dparam column
         rr.append(np.full(n + 1, n)); cc.append(np.arange(n + 1))           # arclength row
-        self.rows, self.cols = np.concatenate(rr), np.concatenate(cc)
-        nnz = len(self.rows)
-        P = sp.coo_matrix((np.arange(1, nnz + 1, dtype=float), (self.rows, self.cols)),
+        self._rows, self._cols = np.concatenate(rr), np.concatenate(cc)
+        nnz = len(self._rows)
+        P = sp.coo_matrix((np.arange(1, nnz + 1, dtype=float), (self._rows, self._cols)),
                           shape=(n + 1, n + 1)).tocsc()
         self._perm = P.data.astype(np.int64) - 1
         self._indices, self._indptr = P.indices, P.indptr
         k = nnz - 2 * n - 1
-        Q = sp.coo_matrix((np.arange(1, k + 1, dtype=float), (self.rows[:k], self.cols[:k])),
+        Q = sp.coo_matrix((np.arange(1, k + 1, dtype=float), (self._rows[:k], self._cols[:k])),
                           shape=(n, n)).tocsc()
         self._perm_sq = Q.data.astype(np.int64) - 1
         self._indices_sq, self._indptr_sq = Q.indices, Q.indptr
-        self.weights = self._l2_weights()
 
     def _l2_weights(self):
         """Trapezoid weights of the nodal unknowns for a mesh-independent L2 inner product."""
@@ -114,6 +131,7 @@ class Layout:
 
     def bordered(self, vals, i):
         """CSC matrix ``[G_z G_p; e_i^T]`` (n + 1, n + 1) from ``evaluate``'s values."""
+        self._build_pattern()
         n = self.n
         k = len(self._perm_sq)
         data = vals[:k][self._perm_sq]
@@ -134,6 +152,7 @@ class Layout:
 
     def matrix(self, vals, bordered):
         """CSC matrix from values listed in pattern order."""
+        self._build_pattern()
         if bordered:
             return sp.csc_matrix((vals[self._perm], self._indices, self._indptr),
                                  shape=(self.n + 1, self.n + 1))
@@ -182,6 +201,94 @@ def evaluate(problem, layout, z, param, which="kappa", want_jac=True):
     return res, vals, {"F": Fs, "Ym": Yms}
 
 
+class Blocks:
+    """The collocation system at one point in the block form of ``der.bvp._abd``.
+
+    res (n,), T0 (ns, 13), C (N - 1, 13, 26), Te (13 - ns, 13), dpar (n,): see
+    ``_kernels.system``. ``column(i)`` is column i of G_z (n,).
+    """
+
+    __slots__ = ("res", "T0", "C", "Te", "dpar", "ns")
+
+    def __init__(self, res, T0, C, Te, dpar):
+        self.res, self.T0, self.C, self.Te, self.dpar = res, T0, C, Te, dpar
+        self.ns = T0.shape[0]
+
+    def column(self, i):
+        """Column ``i`` of G_z, dense (n,)."""
+        n, ns = len(self.res), self.ns
+        k, c = divmod(i, NY)
+        col = np.zeros(n)
+        N = n // NY
+        if k == 0:
+            col[:ns] = self.T0[:, c]
+        else:
+            col[ns + NY * (k - 1):ns + NY * k] = self.C[k - 1, :, NY + c]
+        if k < N - 1:
+            col[ns + NY * k:ns + NY * (k + 1)] = self.C[k, :, c]
+        else:
+            col[ns + NY * k:] = self.Te[:, c]
+        return col
+
+    def dense(self):
+        """G_z as a dense array (tests)."""
+        return np.column_stack([self.column(i) for i in range(len(self.res))])
+
+
+def system(problem, layout, z, param, which="kappa", want_jac=True):
+    """Residual and Jacobian blocks of the whole system in one kernel call (``Blocks``).
+
+    Same residual as :func:`evaluate` (its pattern-order twin, built from the per-segment kernel
+    and ``boundary.conditions``); the tests compare the two.
+    """
+    d = kernel_data(problem)
+    kappa = param if which == "kappa" else problem.kappa
+    ev, edp = end_values(problem, param, which)
+    if problem.model == "full":
+        ev = d["gauge_p"]
+    out = _kernels.system(layout.X, z.reshape(-1, NY), layout.sstart, d["xi"], d["k0"], d["cn_a"],
+                          d["cn_b"], problem.alpha, problem.beta, kappa,
+                          1.0 if which == "kappa" else 0.0, d["s_idx"], d["s_val"], d["Ma"],
+                          d["Mb"], d["c0"], d["ck"], d["end_kind"], ev, edp, d["Lc"], want_jac)
+    return Blocks(*out)
+
+
+class AbdLU:
+    """Factors of the collocation matrix (``bordered=None``: G_z) or of the bordered matrix
+    ``[G_z G_p; e_i^T]`` (``bordered=i``), by the staircase elimination of ``der.bvp._abd``.
+
+    ``solve(b)`` takes (n,) or, bordered, (n + 1,) right-hand sides. Raises ``RuntimeError``
+    when a pivot is exactly zero (as SuperLU does).
+    """
+
+    def __init__(self, blocks, bordered=None):
+        n = len(blocks.res)
+        self.n, self.ns, self.i = n, blocks.ns, bordered
+        if bordered is None:
+            skip, dcol, self._c = -1, np.zeros(0), None
+        elif bordered < n:
+            skip, dcol, self._c = bordered, blocks.dpar, blocks.column(bordered)
+        else:
+            skip, dcol, self._c = -1, np.zeros(0), blocks.dpar
+        self.skip = skip
+        *self._f, status = _abd.factor(blocks.T0, blocks.C, blocks.Te, dcol, skip)
+        if status != 0:
+            raise RuntimeError("Factor is exactly singular")
+
+    def solve(self, b):
+        n = self.n
+        if self.i is None:
+            return _abd.solve(*self._f, self.ns, self.skip, np.ascontiguousarray(b, float))
+        beta = float(b[n])
+        x = _abd.solve(*self._f, self.ns, self.skip, b[:n] - beta * self._c)
+        if self.i < n:
+            xp = x[self.i]
+            x[self.i] = beta
+        else:
+            xp = beta
+        return np.r_[x, xp]
+
+
 def residual_norm(problem, layout, z, param, which="kappa"):
     """Max-norm of the collocation and boundary residual."""
     return float(np.abs(evaluate(problem, layout, z, param, which, want_jac=False)[0]).max())
@@ -202,9 +309,28 @@ def _hermite(x, Y, F, t):
     return S, dS
 
 
+def diagnose(problem, layout, z, param, which="kappa"):
+    """Interval errors (list of (M_j - 1,) arrays, see :func:`interval_errors`) and the energy
+    ``U L / (G J)`` from one kernel call (``_kernels.diagnostics``)."""
+    d = kernel_data(problem)
+    kappa = param if which == "kappa" else problem.kappa
+    err, tot = _kernels.diagnostics(layout.X, z.reshape(-1, NY), layout.sstart, d["xi"], d["k0"],
+                                    d["cn_a"], d["cn_b"], problem.alpha, problem.beta, kappa,
+                                    LOBATTO[0], LOBATTO[1])
+    st = layout.sstart
+    errs = [err[st[j]:st[j + 1] - 1] for j in range(layout.m)]
+    return errs, problem.eta / 2 * problem.L_over_r * tot
+
+
 def interval_errors(problem, layout, z, param, which="kappa"):
     """Relative collocation residual ``|S' - f(S)| / (1 + |f|)`` per interval (max over the two
-    interior Lobatto points and the components), a list of arrays (M_j - 1,)."""
+    interior Lobatto points and the components), a list of arrays (M_j - 1,). Kernel version of
+    :func:`interval_errors_numpy`."""
+    return diagnose(problem, layout, z, param, which)[0]
+
+
+def interval_errors_numpy(problem, layout, z, param, which="kappa"):
+    """Numpy twin of :func:`interval_errors` (the tests compare them)."""
     kappa = param if which == "kappa" else problem.kappa
     _, _, aux = evaluate(problem, layout, z, param, which, want_jac=False)
     out = []
@@ -228,9 +354,11 @@ def refine(problem, layout, z, param, tol, which="kappa", max_nodes=2000):
     errs = interval_errors(problem, layout, z, param, which)
     if max(e.max() for e in errs) <= tol:
         return layout, z, False, errs
-    _, _, aux = evaluate(problem, layout, z, param, which, want_jac=False)
+    kappa = param if which == "kappa" else problem.kappa
     meshes, Ys = [], []
-    for x, Y, F, e in zip(layout.meshes, layout.split(z), aux["F"], errs):
+    for seg, x, Y, e in zip(problem.segments, layout.meshes, layout.split(z), errs):
+        F = _kernels.point_rhs(x, Y, seg.xi, seg.k0, seg.cn_a, seg.cn_b, problem.alpha,
+                               problem.beta, kappa)[0]
         if len(x) >= max_nodes:
             meshes.append(x); Ys.append(Y); continue
         one, two = (e > tol) & (e <= 100 * tol), e > 100 * tol
@@ -281,6 +409,11 @@ def interpolate(layout_from, z, layout_to):
 
 def energy(problem, layout, z, param, which="kappa"):
     """Strain energy of the whole ring, ``U L / (G J)`` (Simpson on every interval)."""
+    return diagnose(problem, layout, z, param, which)[1]
+
+
+def energy_numpy(problem, layout, z, param, which="kappa"):
+    """Numpy twin of :func:`energy` (the tests compare them)."""
     kappa = param if which == "kappa" else problem.kappa
     _, _, aux = evaluate(problem, layout, z, param, which, want_jac=False)
     total = 0.0
@@ -327,21 +460,16 @@ def newton(problem, layout, z0, param0, which="kappa", arclength=None, tol=1e-9,
     rnorm = np.inf
     prev = 0.0
     for it in range(1, maxiter + 1):
-        res, vals, _ = evaluate(problem, layout, z, p, which)
+        bl = system(problem, layout, z, p, which)
+        res = bl.res
         rnorm = float(np.abs(res).max())
         if not np.isfinite(rnorm) or rnorm > 1e3 * max(last, 1e-3):
             return NewtonResult(z, p, False, 3, "Newton diverged", it, rnorm)
-        if arclength is not None:
-            A = layout.bordered(vals, arclength[0])
-            rhs = -np.r_[res, 0.0]
-        else:
-            A = layout.matrix(vals, bordered=False)
-            rhs = -res
         try:
-            lu = spla.splu(A, permc_spec=PERMC)
+            lu = AbdLU(bl, None if arclength is None else arclength[0])
         except RuntimeError as exc:
             return NewtonResult(z, p, False, 2, f"singular Jacobian ({exc})", it, rnorm)
-        dz = lu.solve(rhs)
+        dz = lu.solve(-res if arclength is None else -np.r_[res, 0.0])
         if not np.all(np.isfinite(dz)):
             return NewtonResult(z, p, False, 2, "singular Jacobian", it, rnorm)
         z = z + dz[:n]
@@ -352,7 +480,7 @@ def newton(problem, layout, z0, param0, which="kappa", arclength=None, tol=1e-9,
         prev, last = step, rnorm
         scale = tol * (1 + np.abs(z).max())
         if (step < scale or (theta < 0.1 and step * theta / (1 - theta) < scale)) and rnorm < 1e-4:
-            res = evaluate(problem, layout, z, p, which, want_jac=False)[0]
+            res = system(problem, layout, z, p, which, want_jac=False).res
             rn = float(np.abs(res).max())
             return NewtonResult(z, p, True, 0, "converged", it, rn, lu)
     return NewtonResult(z, p, False, 1, "iteration limit reached", maxiter, rnorm, None)
@@ -369,8 +497,7 @@ def tangent(layout, problem, z, p, which, t_prev, lu=None):
     w = np.r_[layout.weights, 1.0]
     rhs = np.zeros(layout.n + 1); rhs[-1] = 1.0
     if lu is None:
-        _, vals, _ = evaluate(problem, layout, z, p, which)
-        lu = spla.splu(layout.bordered(vals, pivot_index(layout, t_prev)), permc_spec=PERMC)
+        lu = AbdLU(system(problem, layout, z, p, which), pivot_index(layout, t_prev))
     t = lu.solve(rhs)
     t = t / np.sqrt(t @ (w * t))
     return t if t @ (w * t_prev) >= 0 else -t
