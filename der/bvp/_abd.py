@@ -46,7 +46,7 @@ def factor(T0, C, Te, dcol, skip):
     ns = T0.shape[0]
     ne = Te.shape[0]
     R = ns + NY + 1
-    P = np.zeros((N, R, W))
+    P = np.empty((N, R, W))             # every entry read later is written first
     piv = np.zeros((N, NY), np.int64)
     cols = np.zeros((N, NY), np.int64)
     nrow = np.zeros(N, np.int64)
@@ -64,6 +64,8 @@ def factor(T0, C, Te, dcol, skip):
         for r in range(ell):
             for c in range(NY):
                 Pk[r, c] = left[r, c]
+            for c in range(NY, W - 1):
+                Pk[r, c] = 0.0
             Pk[r, W - 1] = left[r, W - 1]
         if k < N - 1:
             nb, wb = NY, 2 * NY
@@ -75,6 +77,8 @@ def factor(T0, C, Te, dcol, skip):
         for q in range(nb):
             for c in range(wb):
                 Pk[ell + q, c] = C[k, q, c] if k < N - 1 else Te[q, c]
+            for c in range(wb, W - 1):
+                Pk[ell + q, c] = 0.0
             Pk[ell + q, W - 1] = dcol[pos + q] if dense else 0.0
         pos += nb
         nrow[k] = r

@@ -122,6 +122,39 @@ def segment_residual(x, Y, xi, k0, cn_a, cn_b, a, b, kappa, want_jac):
 
 
 @numba.njit(cache=True)
+def _jprod(A, B, out):
+    """``out = A @ B`` for two matrices with the sparsity of df/dy (``_point``): rows 0-5 use
+    columns 0-5, rows 6-8 columns 9-12, rows 9-12 columns 3-5 and 9-12 (columns 6-8, the
+    positions, are zero). Exact: only structural zeros are skipped."""
+    for c in range(NY):
+        for d in range(NY):
+            out[c, d] = 0.0
+    for c in range(NY):
+        if c < 6:
+            e0, e1, e2, e3 = 0, 6, 6, 6
+        elif c < 9:
+            e0, e1, e2, e3 = 9, 13, 13, 13
+        else:
+            e0, e1, e2, e3 = 3, 6, 9, 13
+        for e in range(e0, e1):
+            v = A[c, e]
+            if e < 6:
+                for d in range(6):
+                    out[c, d] += v * B[e, d]
+            else:
+                for d in range(3, 6):
+                    out[c, d] += v * B[e, d]
+                for d in range(9, 13):
+                    out[c, d] += v * B[e, d]
+        for e in range(e2, e3):
+            v = A[c, e]
+            for d in range(3, 6):
+                out[c, d] += v * B[e, d]
+            for d in range(9, 13):
+                out[c, d] += v * B[e, d]
+
+
+@numba.njit(cache=True)
 def system(X, Z, sstart, xi, k0, cn_a, cn_b, a, b, kappa, dkap,
            s_idx, s_val, Ma, Mb, c0, ck, end_kind, end_vec, end_dp, Lc, want_jac):
     """Residual and structured Jacobian of the whole collocation system (all segments and
@@ -163,6 +196,7 @@ def system(X, Z, sstart, xi, k0, cn_a, cn_b, a, b, kappa, dkap,
     F = np.empty((N, NY)); Fk = np.empty((N, NY)); JJ = np.empty((N, NY, NY))
     fm = np.empty(NY); fkm = np.empty(NY); Jm = np.empty((NY, NY)); ymk = np.empty(NY)
     ym = np.empty(NY)
+    PA = np.empty((NY, NY)); PB = np.empty((NY, NY))
     for r in range(ns):
         res[r] = Z[0, s_idx[r]] - s_val[r]
         T0[r, s_idx[r]] = 1.0
@@ -187,14 +221,13 @@ def system(X, Z, sstart, xi, k0, cn_a, cn_b, a, b, kappa, dkap,
                     acc += Jm[c, d] * ymk[d]
                 dpar[r0 + c] = -h / 6.0 * (Fk[i, c] + 4.0 * acc + Fk[i + 1, c]) * dkap
             if want_jac:
+                _jprod(Jm, JJ[i], PA)
+                _jprod(Jm, JJ[i + 1], PB)
                 for c in range(NY):
                     for d in range(NY):
-                        sa = 0.0; sb = 0.0
-                        for e in range(NY):
-                            sa += Jm[c, e] * JJ[i, e, d]
-                            sb += Jm[c, e] * JJ[i + 1, e, d]
-                        C[i, c, d] = -h / 6.0 * (JJ[i, c, d] + 2.0 * Jm[c, d] + 0.5 * h * sa)
-                        C[i, c, NY + d] = -h / 6.0 * (JJ[i + 1, c, d] + 2.0 * Jm[c, d] - 0.5 * h * sb)
+                        C[i, c, d] = -h / 6.0 * (JJ[i, c, d] + 2.0 * Jm[c, d] + 0.5 * h * PA[c, d])
+                        C[i, c, NY + d] = -h / 6.0 * (JJ[i + 1, c, d] + 2.0 * Jm[c, d]
+                                                      - 0.5 * h * PB[c, d])
                     C[i, c, c] -= 1.0
                     C[i, c, NY + c] += 1.0
         if j < m - 1:                       # interface j: block of the last node of segment j

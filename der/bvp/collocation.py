@@ -427,7 +427,9 @@ def energy_numpy(problem, layout, z, param, which="kappa"):
 @dataclass
 class NewtonResult:
     """Outcome of one Newton solve: ``z`` (n,), ``param``, ``success``, ``status`` (0 converged,
-    1 iteration limit, 2 singular Jacobian, 3 diverged), ``message``, ``niter``, ``residual``."""
+    1 iteration limit, 2 singular Jacobian, 3 diverged), ``message``, ``niter`` (residual
+    evaluations), ``residual``, ``lu`` (the last factorization: the Jacobian at an earlier
+    iterate) and ``nfactor`` (factorizations)."""
 
     z: np.ndarray
     param: float
@@ -437,6 +439,7 @@ class NewtonResult:
     niter: int
     residual: float
     lu: object = None
+    nfactor: int = 0
 
 
 def pivot_index(layout, t):
@@ -444,55 +447,82 @@ def pivot_index(layout, t):
     return int(np.argmax(np.abs(t) * np.sqrt(np.r_[layout.weights, 1.0])))
 
 
-def newton(problem, layout, z0, param0, which="kappa", arclength=None, tol=1e-9, maxiter=12):
+def newton(problem, layout, z0, param0, which="kappa", arclength=None, tol=1e-9, maxiter=12,
+           chord=True, max_evals=30):
     """Newton's method on the collocation system.
 
     ``arclength=None``: parameter fixed, square system in z. Otherwise ``(i, value)``: the
     parameter is an unknown and the local parametrization ``(z, param)[i] = value`` closes the
     system (Rheinboldt's choice of ``i``, the largest tangent component, keeps the bordered matrix
     nonsingular through folds and sparse: its last row is a unit vector). The start
-    ``(z0, param0)`` must satisfy the condition. Converged when the scaled update is below
-    ``tol`` and the residual below 1e-6.
+    ``(z0, param0)`` must satisfy the condition.
+
+    ``chord``: reuse the factorization while it contracts well (update ratio below 0.3): from a
+    good predictor the Jacobian at the first iterate is accurate to the predictor's error, and an
+    iteration then costs a residual and a solve instead of a Jacobian and a factorization. A
+    chord update that contracts worse than 0.5 is undone and the Jacobian refreshed at the point
+    it started from. ``maxiter`` bounds the factorizations, ``max_evals`` the residual
+    evaluations. Converged when the scaled update (or, from the contraction estimate, the
+    remaining error) is below ``tol`` and the residual before the update below 1e-4.
     """
     z, p = z0.copy(), float(param0)
     n = layout.n
+    bordered = None if arclength is None else arclength[0]
     last = np.inf
     rnorm = np.inf
     prev = 0.0
-    for it in range(1, maxiter + 1):
-        bl = system(problem, layout, z, p, which)
+    lu, nfact, fresh = None, 0, False
+    for it in range(1, max_evals + 1):
+        fresh = lu is None
+        if fresh and nfact >= maxiter:
+            break
+        bl = system(problem, layout, z, p, which, want_jac=fresh)
         res = bl.res
         rnorm = float(np.abs(res).max())
         if not np.isfinite(rnorm) or rnorm > 1e3 * max(last, 1e-3):
-            return NewtonResult(z, p, False, 3, "Newton diverged", it, rnorm)
-        try:
-            lu = AbdLU(bl, None if arclength is None else arclength[0])
-        except RuntimeError as exc:
-            return NewtonResult(z, p, False, 2, f"singular Jacobian ({exc})", it, rnorm)
+            if not fresh:                   # a chord step went wrong: refresh and retry
+                z, p, lu = z_old, p_old, None
+                continue
+            return NewtonResult(z, p, False, 3, "Newton diverged", it, rnorm, nfactor=nfact)
+        if fresh:
+            try:
+                lu = AbdLU(bl, bordered)
+            except RuntimeError as exc:
+                return NewtonResult(z, p, False, 2, f"singular Jacobian ({exc})", it, rnorm,
+                                    nfactor=nfact)
+            nfact += 1
         dz = lu.solve(-res if arclength is None else -np.r_[res, 0.0])
         if not np.all(np.isfinite(dz)):
-            return NewtonResult(z, p, False, 2, "singular Jacobian", it, rnorm)
+            return NewtonResult(z, p, False, 2, "singular Jacobian", it, rnorm, nfactor=nfact)
+        step = float(np.abs(dz).max())
+        known = prev > 0
+        theta = step / prev if known else 1.0      # contraction estimate
+        if not fresh and theta > 0.5:
+            lu = None                                 # slow chord: refresh at the same point
+            continue
+        z_old, p_old = z, p
         z = z + dz[:n]
         if arclength is not None:
             p += dz[n]
-        step = float(np.abs(dz).max())
-        theta = step / prev if prev > 0 else 1.0      # contraction estimate
         prev, last = step, rnorm
         scale = tol * (1 + np.abs(z).max())
         if (step < scale or (theta < 0.1 and step * theta / (1 - theta) < scale)) and rnorm < 1e-4:
             res = system(problem, layout, z, p, which, want_jac=False).res
             rn = float(np.abs(res).max())
-            return NewtonResult(z, p, True, 0, "converged", it, rn, lu)
-    return NewtonResult(z, p, False, 1, "iteration limit reached", maxiter, rnorm, None)
+            return NewtonResult(z, p, True, 0, "converged", it, rn, lu, nfact)
+        if not chord or (known and theta > 0.3):
+            lu = None
+    return NewtonResult(z, p, False, 1, "iteration limit reached", it, rnorm, None, nfact)
 
 
 def tangent(layout, problem, z, p, which, t_prev, lu=None):
     """Unit tangent (n + 1,) of the solution curve at (z, p), oriented along ``t_prev``.
 
     Solves ``[G_z G_p; e_i^T] t = [0; 1]`` (i the pivot component of ``t_prev``) and normalizes in
-    the weighted L2 metric. ``lu``: factors of that matrix from the last Newton iteration of the
-    corrector (the Jacobian one update before convergence, accurate to the update's size),
-    reused instead of a fresh factorization.
+    the weighted L2 metric. ``lu``: factors of that matrix from the corrector, reused instead of
+    a fresh factorization (with chord iterations the Jacobian at the predictor or at the last
+    refresh, so the tangent is accurate to the predictor's error: enough for the next predictor
+    and the sign test of a fold; fold location uses fresh Jacobians).
     """
     w = np.r_[layout.weights, 1.0]
     rhs = np.zeros(layout.n + 1); rhs[-1] = 1.0

@@ -212,8 +212,9 @@ def _locate_fold(tr, layout, z, p, t, ds, ga, gb, iters=30):
         res, lay, _, err = tr.step(layout, z, p, t, s)
         if not res.success:
             break
-        tt = col.tangent(lay, tr.problem, res.z, res.param, tr.which,
-                         _transfer(layout, t, lay), lu=res.lu)
+        # a fresh Jacobian at the point: the corrector's (chord) factorization is that of the
+        # predictor, and the fold is where this tangent's parameter component vanishes
+        tt = col.tangent(lay, tr.problem, res.z, res.param, tr.which, _transfer(layout, t, lay))
         g = tt[-1]
         best = (res, lay, err)
         if abs(g) < 1e-9 or abs(sb - sa) < 1e-10 * max(1.0, ds):
