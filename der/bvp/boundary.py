@@ -203,8 +203,24 @@ def conditions(problem, ya, yb, param, which="kappa"):
     return out
 
 
-@functools.lru_cache(maxsize=256)
+_KERNEL_DATA = {}
+
+
 def kernel_data(problem):
+    """Cached :func:`_kernel_data` (keyed by identity: hashing the problem costs more than the
+    kernel call it serves)."""
+    hit = _KERNEL_DATA.get(id(problem))
+    if hit is not None and hit[0] is problem:
+        return hit[1]
+    if len(_KERNEL_DATA) > 256:
+        _KERNEL_DATA.clear()
+    data = _kernel_data(problem)
+    _KERNEL_DATA[id(problem)] = (problem, data)
+    return data
+
+
+@functools.lru_cache(maxsize=256)
+def _kernel_data(problem):
     """The conditions as constant arrays for ``der.bvp._kernels.system`` (its numpy twin is
     :func:`conditions`; the tests compare them).
 

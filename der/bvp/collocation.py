@@ -64,6 +64,8 @@ class Layout:
         self.X = np.concatenate(self.meshes)                 # all nodes, in ring order
         self.sstart = np.r_[0, np.cumsum(M)].astype(np.int64)   # first node of each segment
         self.weights = self._l2_weights()
+        self.weights1 = np.append(self.weights, 1.0)        # with the parameter's weight
+        self.sqrt_weights1 = np.sqrt(self.weights1)
         self._pattern = False
 
     def like(self, meshes):
@@ -280,13 +282,15 @@ class AbdLU:
         if self.i is None:
             return _abd.solve(*self._f, self.ns, self.skip, np.ascontiguousarray(b, float))
         beta = float(b[n])
-        x = _abd.solve(*self._f, self.ns, self.skip, b[:n] - beta * self._c)
+        out = np.empty(n + 1)
+        out[:n] = _abd.solve(*self._f, self.ns, self.skip,
+                             b[:n] - beta * self._c if beta != 0.0 else b[:n])
         if self.i < n:
-            xp = x[self.i]
-            x[self.i] = beta
+            out[n] = out[self.i]
+            out[self.i] = beta
         else:
-            xp = beta
-        return np.r_[x, xp]
+            out[n] = beta
+        return out
 
 
 def residual_norm(problem, layout, z, param, which="kappa"):
@@ -345,34 +349,38 @@ def interval_errors_numpy(problem, layout, z, param, which="kappa"):
     return out
 
 
-def refine(problem, layout, z, param, tol, which="kappa", max_nodes=2000):
+def refine(problem, layout, z, param, tol, which="kappa", max_nodes=2000, errs=None):
     """Insert nodes where the interval error exceeds ``tol``.
 
     Returns ``(layout_new, z_new, changed, errs)``; z_new is the Hermite interpolant of z, errs the
-    interval errors on the old mesh.
+    interval errors on the old mesh (pass them as ``errs`` if already computed).
     """
-    errs = interval_errors(problem, layout, z, param, which)
+    if errs is None:
+        errs = interval_errors(problem, layout, z, param, which)
     if max(e.max() for e in errs) <= tol:
         return layout, z, False, errs
     kappa = param if which == "kappa" else problem.kappa
     meshes, Ys = [], []
     for seg, x, Y, e in zip(problem.segments, layout.meshes, layout.split(z), errs):
+        code = (e > tol).astype(np.int64) + (e > 100 * tol)   # nodes to insert per interval
+        if len(x) >= max_nodes or not code.any():
+            meshes.append(x); Ys.append(Y); continue
         F = _kernels.point_rhs(x, Y, seg.xi, seg.k0, seg.cn_a, seg.cn_b, problem.alpha,
                                problem.beta, kappa)[0]
-        if len(x) >= max_nodes:
-            meshes.append(x); Ys.append(Y); continue
-        one, two = (e > tol) & (e <= 100 * tol), e > 100 * tol
-        S1, _ = _hermite(x, Y, F, [0.5])
-        S2, _ = _hermite(x, Y, F, [1 / 3, 2 / 3])
+        S, _ = _hermite(x, Y, F, [1 / 3, 0.5, 2 / 3])
         h = np.diff(x)
-        xs, ys = [x[:1]], [Y[:1]]
-        for i in range(len(h)):
-            if two[i]:
-                xs.append(x[i] + h[i] * np.array([1 / 3, 2 / 3])); ys.append(S2[i])
-            elif one[i]:
-                xs.append(x[i:i + 1] + h[i] / 2); ys.append(S1[i])
-            xs.append(x[i + 1:i + 2]); ys.append(Y[i + 1:i + 2])
-        meshes.append(np.concatenate(xs)); Ys.append(np.concatenate(ys))
+        ends = np.cumsum(code + 1)              # new index of each interval's right node
+        xs = np.empty(ends[-1] + 1); ys = np.empty((ends[-1] + 1, NY))
+        xs[0], ys[0] = x[0], Y[0]
+        xs[ends], ys[ends] = x[1:], Y[1:]
+        one, two = code == 1, code == 2
+        xs[ends[one] - 1] = x[:-1][one] + h[one] / 2
+        ys[ends[one] - 1] = S[one, 1]
+        xs[ends[two] - 2] = x[:-1][two] + h[two] * (1 / 3)
+        ys[ends[two] - 2] = S[two, 0]
+        xs[ends[two] - 1] = x[:-1][two] + h[two] * (2 / 3)
+        ys[ends[two] - 1] = S[two, 2]
+        meshes.append(xs); Ys.append(ys)
     new = layout.like(meshes)
     return new, new.join(Ys), True, errs
 
@@ -403,7 +411,9 @@ def interpolate(layout_from, z, layout_to):
     """Piecewise-linear transfer of a nodal vector to another set of meshes (predictors only)."""
     out = []
     for xf, Y, xt in zip(layout_from.meshes, layout_from.split(z), layout_to.meshes):
-        out.append(np.column_stack([np.interp(xt, xf, Y[:, c]) for c in range(NY)]))
+        i = np.clip(np.searchsorted(xf, xt, side="right") - 1, 0, len(xf) - 2)
+        w = ((xt - xf[i]) / (xf[i + 1] - xf[i]))[:, None]
+        out.append(Y[i] * (1 - w) + Y[i + 1] * w)
     return layout_to.join(out)
 
 
@@ -440,11 +450,12 @@ class NewtonResult:
     residual: float
     lu: object = None
     nfactor: int = 0
+    U: float = float("nan")     # U L / GJ of the converged point (set by the continuation)
 
 
 def pivot_index(layout, t):
     """Component of ``t`` (n + 1,) that parametrizes the curve locally: the largest weighted one."""
-    return int(np.argmax(np.abs(t) * np.sqrt(np.r_[layout.weights, 1.0])))
+    return int(np.argmax(np.abs(t) * layout.sqrt_weights1))
 
 
 def newton(problem, layout, z0, param0, which="kappa", arclength=None, tol=1e-9, maxiter=12,
@@ -472,6 +483,7 @@ def newton(problem, layout, z0, param0, which="kappa", arclength=None, tol=1e-9,
     rnorm = np.inf
     prev = 0.0
     lu, nfact, fresh = None, 0, False
+    rhs = np.zeros(n + 1)
     for it in range(1, max_evals + 1):
         fresh = lu is None
         if fresh and nfact >= maxiter:
@@ -491,7 +503,11 @@ def newton(problem, layout, z0, param0, which="kappa", arclength=None, tol=1e-9,
                 return NewtonResult(z, p, False, 2, f"singular Jacobian ({exc})", it, rnorm,
                                     nfactor=nfact)
             nfact += 1
-        dz = lu.solve(-res if arclength is None else -np.r_[res, 0.0])
+        if arclength is None:
+            dz = lu.solve(-res)
+        else:
+            rhs[:n] = -res
+            dz = lu.solve(rhs)
         if not np.all(np.isfinite(dz)):
             return NewtonResult(z, p, False, 2, "singular Jacobian", it, rnorm, nfactor=nfact)
         step = float(np.abs(dz).max())
@@ -524,7 +540,7 @@ def tangent(layout, problem, z, p, which, t_prev, lu=None):
     refresh, so the tangent is accurate to the predictor's error: enough for the next predictor
     and the sign test of a fold; fold location uses fresh Jacobians).
     """
-    w = np.r_[layout.weights, 1.0]
+    w = layout.weights1
     rhs = np.zeros(layout.n + 1); rhs[-1] = 1.0
     if lu is None:
         lu = AbdLU(system(problem, layout, z, p, which), pivot_index(layout, t_prev))

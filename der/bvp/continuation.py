@@ -105,7 +105,7 @@ def initial_layout(problem, nodes=8):
 def _pack(problem, layout, res, which, tol_err, err=None):
     if err is None:
         err = max(e.max() for e in col.interval_errors(problem, layout, res.z, res.param, which))
-    U = col.energy(problem, layout, res.z, res.param, which)
+    U = res.U if np.isfinite(res.U) else col.energy(problem, layout, res.z, res.param, which)
     k3 = layout.split(res.z)[-1][-1, 5]
     M = -2.0 * k3 * problem.L_over_r if problem.model == "quarter" else float("nan")
     return BvpSolution(problem, layout, res.z, res.param, which, U, M, res.residual, float(err),
@@ -116,19 +116,31 @@ def _correct(problem, layout, z, p, which, tol, arclength=None, max_refine=8):
     """Newton + mesh refinement until the collocation error is below tol.
 
     ``arclength`` is ``(t, zpred)`` (both (n + 1,), on ``layout``): the corrector keeps the
-    pivot component of the predictor fixed; both are re-interpolated when the mesh changes. Returns ``(NewtonResult, layout, t, zref, err)``.
+    pivot component of the predictor fixed; both are re-interpolated when the mesh changes, and
+    Newton restarts from the refined solution with that component set to the predictor's.
+    Returns ``(NewtonResult, layout, t, zref, err)``; ``NewtonResult.U`` is the energy.
     """
     t = zr = None
     if arclength is not None:
         t, zr = arclength           # tangent and predictor (n + 1,), on layout
+        z = None
     for _ in range(max_refine + 1):
         if t is not None:
             i = col.pivot_index(layout, t)
-            z, p = zr[:-1].copy(), zr[-1]
+            if z is None:           # the predictor
+                z, p = zr[:-1].copy(), zr[-1]
+            else:                   # after refinement: the interpolated solution, moved onto
+                z = z.copy()        # the local parametrization's hyperplane
+                if i < layout.n:
+                    z[i] = zr[i]
+                else:
+                    p = zr[-1]
         res = col.newton(problem, layout, z, p, which, None if t is None else (i,))
         if not res.success:
             return res, layout, t, zr, np.inf
-        new, znew, changed, errs = col.refine(problem, layout, res.z, res.param, tol, which)
+        errs, res.U = col.diagnose(problem, layout, res.z, res.param, which)
+        new, znew, changed, errs = col.refine(problem, layout, res.z, res.param, tol, which,
+                                              errs=errs)
         if not changed:
             return res, layout, t, zr, max(e.max() for e in errs)
         if t is not None:
@@ -275,7 +287,7 @@ def trace(problem, param_from, param_to, which="kappa", start=None, ds=0.05, ds_
         res, lay, t_use, err = tr.step(layout, z, p, t, ds)
         ok = res.success
         if ok:
-            U_new = col.energy(problem, lay, res.z, res.param, which)
+            U_new = res.U
             dp_ = abs(res.param - p)
             dU = abs(U_new - tr.points[-1].U)
             chord = np.array([(res.param - p) / dparam_max, (U_new - tr.points[-1].U) / dU_max])
