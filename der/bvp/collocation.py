@@ -18,6 +18,8 @@ from der.bvp import _abd, _kernels
 from der.bvp.boundary import conditions, end_values, kernel_data, n_start_conditions, sparsity
 from der.bvp.equations import NY, energy_density
 
+CHORD_MARGIN = 0.01  # a chord update converges linearly: certify two more digits (the residual
+                     # then stays at the level Newton's quadratic last step reached, ~1e-11)
 PERMC = "NATURAL"   # the pattern is banded by construction (see Layout)
 LOBATTO = (0.5 - np.sqrt(21) / 14, 0.5 + np.sqrt(21) / 14)   # interior 4-point Lobatto nodes
 
@@ -474,7 +476,8 @@ def newton(problem, layout, z0, param0, which="kappa", arclength=None, tol=1e-9,
     chord update that contracts worse than 0.5 is undone and the Jacobian refreshed at the point
     it started from. ``maxiter`` bounds the factorizations, ``max_evals`` the residual
     evaluations. Converged when the scaled update (or, from the contraction estimate, the
-    remaining error) is below ``tol`` and the residual before the update below 1e-4.
+    remaining error) is below ``tol`` (``CHORD_MARGIN * tol`` after a chord update) and the
+    residual before the update below 1e-4.
     """
     z, p = z0.copy(), float(param0)
     n = layout.n
@@ -522,6 +525,8 @@ def newton(problem, layout, z0, param0, which="kappa", arclength=None, tol=1e-9,
             p += dz[n]
         prev, last = step, rnorm
         scale = tol * (1 + np.abs(z).max())
+        if not fresh:
+            scale *= CHORD_MARGIN
         if (step < scale or (theta < 0.1 and step * theta / (1 - theta) < scale)) and rnorm < 1e-4:
             res = system(problem, layout, z, p, which, want_jac=False).res
             rn = float(np.abs(res).max())

@@ -328,9 +328,11 @@ def trace(problem, param_from, param_to, which="kappa", start=None, ds=0.05, ds_
             if changed:
                 t = _transfer(lay, t, layout)
         rate_p, rate_U = dp_ / ds, dU / ds
-        if res.niter <= 3:
+        # corrector effort: one factorization and a few chord updates is an easy step (the
+        # chord iterations replace Newton's second and third iterations)
+        if res.nfactor <= 1 and res.niter <= 4:
             ds = min(ds * 1.5, ds_max)
-        elif res.niter >= 6:
+        elif res.nfactor >= 3 or res.niter >= 8:
             ds *= 0.7
         ds = min(ds, 0.9 * dparam_max / max(rate_p, 1e-300), 0.9 * dU_max / max(rate_U, 1e-300))
     return _finish(tr, False, 2, "step limit reached", max_steps, rejected)
