@@ -7,7 +7,9 @@ The scipy loop stacks the three segments into one 39-dimensional system on a sha
 kappa an unknown parameter of solve_bvp and closes it with a secant pseudo-arclength condition
 on the boundary values and kappa (solve_bvp conditions can only see ya, yb, p); it gets the same
 analytic Jacobians (``fun_jac`` from the numpy twins, ``bc_jac`` from der.bvp.boundary) and the
-same tolerance. Folds are counted where kappa turns back. One run each; prints a table.
+same tolerance. Folds are counted where kappa turns back. One run each (``--repeat N``: N
+alternating runs, the fastest reported), both with one BLAS thread; prints a table, der's folds
+and compare_path's fold offsets, and the ratio of the two wall times from the same run.
 """
 from __future__ import annotations
 
@@ -28,6 +30,7 @@ from der.bvp.continuation import default_scales
 
 ALPHA, BETA = 12.293532960874552, 0.7683458100546595
 COMPARE = "/work/shared/tools/compare_path.py"
+REF_FOLDS = np.array([0.52354, 0.46024, 1.50829, 1.48699])   # as in compare_path.py
 
 
 def _stack_fun(problem):
@@ -154,42 +157,62 @@ def _write(path, P, U):
 
 
 def _compare(path):
+    """compare_path.py's verdict on a path CSV: (curve gap line, fold lines, exit code)."""
     if not os.path.exists(COMPARE):
-        return "compare_path.py not found"
+        return "compare_path.py not found", [], None
     out = subprocess.run([sys.executable, COMPARE, path, "--tol", "0.005", "--fold-tol", "0.005"],
                          capture_output=True, text=True)
     lines = out.stdout.strip().splitlines()
-    return (lines[0] if lines else "") + f"  (exit {out.returncode})"
+    return (lines[0] if lines else ""), lines[1:], out.returncode
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tol", type=float, default=1e-4)
     ap.add_argument("--skip-scipy", action="store_true")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="runs of each solver (alternating); the table reports the fastest")
     a = ap.parse_args()
+    from der.solvers.blas import single_thread
+
     problem = square_quarter(ALPHA, BETA, imperfection=1.001)
-    trace(problem, 0.0, 0.05, tol=a.tol)          # numba kernels: load from cache outside timing
     tmp = tempfile.mkdtemp()
-    t0 = time.perf_counter()
-    path = trace(problem, 0.0, 2.0, tol=a.tol, keep=False)
-    t_der = time.perf_counter() - t0
+    t_der, t_sp = [], []
+    with single_thread():                   # both solvers: one BLAS thread (see der.solvers.blas)
+        trace(problem, 0.0, 0.05, tol=a.tol)      # numba kernels: load from cache outside timing
+        for _ in range(max(1, a.repeat)):
+            t0 = time.perf_counter()
+            path = trace(problem, 0.0, 2.0, tol=a.tol, keep=False)
+            t_der.append(time.perf_counter() - t0)
+            if not a.skip_scipy:
+                t0 = time.perf_counter()
+                P, U, nsolves, nfail = scipy_loop(problem, tol=a.tol)
+                t_sp.append(time.perf_counter() - t0)
     write_path_csv(path, os.path.join(tmp, "der.csv"))
-    rows = [("der.bvp.trace", t_der, len(path.param), len(path.folds), path.success,
-             _compare(os.path.join(tmp, "der.csv")))]
+    gap_der, folds_der, code_der = _compare(os.path.join(tmp, "der.csv"))
+    rows = [(f"der.bvp.trace ({path.nsteps} steps, {path.nrejected} rejected)", min(t_der),
+             len(path.param), len(path.folds), path.success, f"{gap_der}  (exit {code_der})")]
     if not a.skip_scipy:
-        t0 = time.perf_counter()
-        P, U, nsolves, nfail = scipy_loop(problem, tol=a.tol)
-        t_sp = time.perf_counter() - t0
         _write(os.path.join(tmp, "scipy.csv"), P, U)
         d = np.diff(P)
         nf = int(np.sum(np.sign(d[1:]) != np.sign(d[:-1])))
-        rows.append((f"solve_bvp loop ({nsolves} solves, {nfail} rejected)", t_sp, len(P), nf,
-                     P[-1] >= 2.0, _compare(os.path.join(tmp, "scipy.csv"))))
+        gap_sp, _, code_sp = _compare(os.path.join(tmp, "scipy.csv"))
+        rows.append((f"solve_bvp loop ({nsolves} solves, {nfail} rejected)", min(t_sp), len(P), nf,
+                     P[-1] >= 2.0, f"{gap_sp}  (exit {code_sp})"))
     print(f"{'solver':44s} {'wall s':>8s} {'points':>7s} {'folds':>6s} {'done':>5s}  compare_path")
     for name, t, n, nf, ok, cmp_ in rows:
         print(f"{name:44s} {t:8.2f} {n:7d} {nf:6d} {str(bool(ok)):>5s}  {cmp_}")
-    if len(rows) == 2:
-        print(f"ratio (solve_bvp loop / der.bvp): {rows[1][1] / rows[0][1]:.1f}x   tol={a.tol:g}")
+    print("der.bvp folds (kappa_n L/2pi, U L/GJ): "
+          + ", ".join(f"({f:.6f}, {u:.4f})" for f, u in path.folds))
+    if len(path.folds):
+        off = [np.abs(path.folds[:, 0] - f).min() for f in REF_FOLDS]
+        print("  nearest der.bvp fold to the reference's " + ", ".join(f"{f:.5f}" for f in REF_FOLDS)
+              + ": off by " + ", ".join(f"{o:.1e}" for o in off)
+              + f" (the reference has 5 digits; compare_path: {', '.join(l.split()[-1] for l in folds_der)})")
+    if t_sp:
+        runs = "" if a.repeat <= 1 else f"  (fastest of {a.repeat} alternating runs each; " \
+            f"der {', '.join(f'{t:.2f}' for t in t_der)} s, scipy {', '.join(f'{t:.2f}' for t in t_sp)} s)"
+        print(f"ratio (solve_bvp loop / der.bvp): {min(t_sp) / min(t_der):.1f}x   tol={a.tol:g}{runs}")
 
 
 if __name__ == "__main__":

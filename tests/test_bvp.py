@@ -301,3 +301,24 @@ def test_reference_path_within_tolerance(tmp_path):
                          capture_output=True, text=True)
     assert out.returncode == 0, out.stdout
     np.testing.assert_allclose(path.folds[:, 0], [0.52354, 0.46024, 1.50829, 1.48699], atol=2e-5)
+
+
+def test_chord_newton_lands_on_the_newton_solution():
+    """Chord updates (factorization reused) converge to the same discrete solution as Newton, to
+    the same residual level, with fewer factorizations."""
+    problem = square_quarter(ALPHA, BETA, imperfection=1.001)
+    s = solve(problem, 0.3)
+    lay = s.layout
+    start = s.z * (1 + 1e-3 * np.sin(np.arange(lay.n)))       # a perturbed start
+    a = col.newton(problem, lay, start, 0.3, chord=True)
+    b = col.newton(problem, lay, start, 0.3, chord=False)
+    assert a.success and b.success
+    assert a.nfactor < b.nfactor
+    assert a.residual < 1e-9 and b.residual < 1e-9
+    np.testing.assert_allclose(a.z, b.z, rtol=0, atol=1e-8 * np.abs(b.z).max())
+
+
+def test_trace_keeps_a_time_budget():
+    path = trace(square_quarter(ALPHA, BETA), 0.0, 1.0, time_budget_s=0.0)
+    assert not path.success and path.status == 3 and "time budget" in path.message
+    assert len(path.param) == 1                     # only the start point

@@ -9,6 +9,7 @@ the result (``status``, ``message``, ``success``), never raised.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,7 +63,7 @@ class BvpPath:
     param, U, M, residual, error : ndarray (npoints,)    nodes : ndarray of int
     event : list of str    solutions : list of BvpSolution (all points, if ``keep``)
     success, status, message : overall outcome (status 0 reached ``param_to``, 1 step size
-        underflow, 2 step limit)
+        underflow, 2 step limit, 3 time budget)
     """
 
     which: str
@@ -246,7 +247,7 @@ def _locate_fold(tr, layout, z, p, t, ds, ga, gb, iters=30):
 
 def trace(problem, param_from, param_to, which="kappa", start=None, ds=0.05, ds_min=1e-6,
           ds_max=0.5, dparam_max=0.02, dU_max=0.1, tol=1e-4, max_steps=20000, nodes=8,
-          keep=True, refine_folds=True, coarsen_every=5, max_turn=0.35):
+          keep=True, refine_folds=True, coarsen_every=5, max_turn=0.35, time_budget_s=900.0):
     """Pseudo-arclength continuation of ``problem`` in ``which`` from param_from to param_to.
 
     Parameters
@@ -264,6 +265,7 @@ def trace(problem, param_from, param_to, which="kappa", start=None, ds=0.05, ds_
     tol : collocation error tolerance of the adaptive mesh (relative residual of the cubic
         interpolant; 1e-4 gives U to about 1e-7 relative on the paper's square).
     coarsen_every : remove superfluous nodes every this many accepted steps.
+    max_steps, time_budget_s : budgets of the whole run (status 2 and 3).
 
     Returns
     -------
@@ -283,7 +285,11 @@ def trace(problem, param_from, param_to, which="kappa", start=None, ds=0.05, ds_
     t = _start_tangent(problem, layout, z, p, which, direction)
     rejected = 0
     last_chord = None
+    t_start = time.perf_counter()
     for k in range(max_steps):
+        if time.perf_counter() - t_start > time_budget_s:
+            return _finish(tr, False, 3, f"time budget of {time_budget_s:g} s spent at "
+                           f"param={p:.6g}", k, rejected)
         res, lay, t_use, err = tr.step(layout, z, p, t, ds)
         ok = res.success
         if ok:
