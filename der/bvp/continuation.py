@@ -348,10 +348,11 @@ def _turn(a, b):
     """Angle between two chords (0 when ``a`` is None)."""
     if a is None:
         return 0.0
-    na, nb = np.hypot(*a), np.hypot(*b)
+    (a0, a1), (b0, b1) = (float(v) for v in a), (float(v) for v in b)
+    na, nb = math.hypot(a0, a1), math.hypot(b0, b1)
     if na == 0 or nb == 0:
         return 0.0
-    return float(np.arccos(np.clip(a @ b / (na * nb), -1.0, 1.0)))
+    return math.acos(min(1.0, max(-1.0, (a0 * b0 + a1 * b1) / (na * nb))))
 
 
 def _land(tr, layout, z, p, lay, res, param_to):
