@@ -1,18 +1,22 @@
-"""Collocation on per-segment meshes: residual, sparse analytic Jacobian, Newton, mesh adaptation.
+"""Collocation on per-segment meshes: residual, analytic Jacobian, Newton, mesh adaptation.
 
 Each segment ``j`` has its own mesh ``x_j`` (M_j nodes in [0, 1]); the unknowns are all nodal
-values, stacked segment by segment (``Y_j`` of shape (M_j, 13), node-major). The residual is
+values, stacked segment by segment (``Y_j`` of shape (M_j, 13), node-major). The residual has
 ``13 (M_j - 1)`` Lobatto IIIA (Hermite-Simpson, 4th order, as in scipy's ``solve_bvp``) rows per
-segment followed by the ``13 m`` boundary/interface rows of ``der.bvp.boundary``; it is square.
-The continuation parameter is one extra unknown, appended last.
+segment and the ``13 m`` boundary/interface rows of ``der.bvp.boundary``, ordered along the ring
+(see ``Layout``); it is square. The continuation parameter is one extra unknown, appended last.
+
+The solver works on the block form (``system`` -> ``Blocks``, factored by ``AbdLU``, the
+staircase elimination of ``der.bvp._abd``); ``evaluate`` and ``Layout.matrix`` give the same
+Jacobian in sparse pattern order, for the tests.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from der.bvp import _abd, _kernels
 from der.bvp.boundary import conditions, end_values, kernel_data, n_start_conditions, sparsity
@@ -20,7 +24,6 @@ from der.bvp.equations import NY, energy_density
 
 CHORD_MARGIN = 0.01  # a chord update converges linearly: certify two more digits (the residual
                      # then stays at the level Newton's quadratic last step reached, ~1e-11)
-PERMC = "NATURAL"   # the pattern is banded by construction (see Layout)
 LOBATTO = (0.5 - np.sqrt(21) / 14, 0.5 + np.sqrt(21) / 14)   # interior 4-point Lobatto nodes
 
 
@@ -52,19 +55,19 @@ class Layout:
         M = np.array([len(x) for x in self.meshes])
         self.m, self.M, self.nstart = m, M, nstart
         self.bc_mask = np.ones((NY * m, 2 * NY * m), bool) if bc_mask is None else bc_mask
-        self.off = np.r_[0, np.cumsum(NY * M)]
+        self.off = np.concatenate(([0], np.cumsum(NY * M)))
         self.n = int(self.off[-1])
         self.ia = self.off[:-1].copy()                       # first column of ya_j
         self.ib = self.off[:-1] + NY * (M - 1)               # first column of yb_j
         ncol = NY * (M - 1)
-        self.crow = nstart + np.r_[0, np.cumsum(ncol + NY)[:-1]]
+        self.crow = nstart + np.concatenate(([0], np.cumsum(ncol + NY)[:-1]))
         bcrow = [np.arange(nstart)]
         for j in range(m - 1):
             bcrow.append(self.crow[j] + ncol[j] + np.arange(NY))
         bcrow.append(self.crow[-1] + ncol[-1] + np.arange(NY * m - nstart - NY * (m - 1)))
         self.bcrow = np.concatenate(bcrow)
         self.X = np.concatenate(self.meshes)                 # all nodes, in ring order
-        self.sstart = np.r_[0, np.cumsum(M)].astype(np.int64)   # first node of each segment
+        self.sstart = np.concatenate(([0], np.cumsum(M))).astype(np.int64)   # segment starts
         self.weights = self._l2_weights()
         self.weights1 = np.append(self.weights, 1.0)        # with the parameter's weight
         self.sqrt_weights1 = np.sqrt(self.weights1)
@@ -119,12 +122,15 @@ class Layout:
 
     def _l2_weights(self):
         """Trapezoid weights of the nodal unknowns for a mesh-independent L2 inner product."""
-        w = []
+        wn = []
         for x in self.meshes:
-            h = np.diff(x)
-            wn = np.r_[h, 0] / 2 + np.r_[0, h] / 2
-            w.append((wn[:, None] * self.scales[None, :] ** 2).ravel())
-        return np.concatenate(w) / self.m
+            h = np.diff(x) / 2
+            w = np.empty(len(x))
+            w[:-1] = h
+            w[-1] = 0.0
+            w[1:] += h
+            wn.append(w)
+        return (np.concatenate(wn)[:, None] * (self.scales ** 2 / self.m)[None, :]).ravel()
 
     def split(self, z):
         """Flat nodal vector (n,) -> list of (M_j, 13) views."""
@@ -511,9 +517,9 @@ def newton(problem, layout, z0, param0, which="kappa", arclength=None, tol=1e-9,
         else:
             rhs[:n] = -res
             dz = lu.solve(rhs)
-        if not np.all(np.isfinite(dz)):
+        step = float(np.abs(dz).max())              # nan or inf if any entry is
+        if not math.isfinite(step):
             return NewtonResult(z, p, False, 2, "singular Jacobian", it, rnorm, nfactor=nfact)
-        step = float(np.abs(dz).max())
         known = prev > 0
         theta = step / prev if known else 1.0      # contraction estimate
         if not fresh and theta > 0.5:
