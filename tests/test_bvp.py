@@ -322,3 +322,17 @@ def test_trace_keeps_a_time_budget():
     path = trace(square_quarter(ALPHA, BETA), 0.0, 1.0, time_budget_s=0.0)
     assert not path.success and path.status == 3 and "time budget" in path.message
     assert len(path.param) == 1                     # only the start point
+
+
+def test_block_kernel_checks_its_conditions_once_per_problem(monkeypatch):
+    """A condition the kernel does not implement is refused, not solved wrongly."""
+    problem = square_quarter(ALPHA, BETA, 20.0, 1.01)
+    good = col.kernel_data(problem)
+    bad = {k: v for k, v in good.items() if k not in ("checked", "checking")}
+    bad["end_kind"] = 2                                  # closure instead of the free end
+    monkeypatch.setattr(col, "kernel_data", lambda p: bad)
+    layout = col.make_layout(problem, [np.linspace(0, 1, 4)] * problem.m)
+    z = np.zeros(layout.n)
+    for _ in range(2):
+        with pytest.raises(NotImplementedError):
+            col.system(problem, layout, z, 0.1)

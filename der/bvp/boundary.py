@@ -252,7 +252,7 @@ def _kernel_data(problem):
     for v in out.values():
         if isinstance(v, np.ndarray):
             v.setflags(write=False)
-    return out
+    return out      # collocation.system adds "checked" after its one-time self-check
 
 
 def end_values(problem, param, which):

@@ -252,15 +252,38 @@ def system(problem, layout, z, param, which="kappa", want_jac=True):
     and ``boundary.conditions``); the tests compare the two.
     """
     d = kernel_data(problem)
+    if not d.get("checked") and not d.get("checking"):
+        d["checking"] = True
+        try:
+            _check_kernel(problem)
+        finally:
+            d["checking"] = False
+        d["checked"] = True
     kappa = param if which == "kappa" else problem.kappa
     ev, edp = end_values(problem, param, which)
-    if problem.model == "full":
-        ev = d["gauge_p"]
     out = _kernels.system(layout.X, z.reshape(-1, NY), layout.sstart, d["xi"], d["k0"], d["cn_a"],
                           d["cn_b"], problem.alpha, problem.beta, kappa,
                           1.0 if which == "kappa" else 0.0, d["s_idx"], d["s_val"], d["Ma"],
                           d["Mb"], d["c0"], d["ck"], d["end_kind"], ev, edp, d["Lc"], want_jac)
     return Blocks(*out)
+
+
+def _check_kernel(problem):
+    """Once per problem: the block kernel's conditions (``boundary.kernel_data``, written for the
+    condition kinds that exist) must reproduce ``boundary.conditions`` and the pattern-order twin;
+    raises NotImplementedError otherwise (a new kind of condition needs the kernel extended)."""
+    rng = np.random.default_rng(0)
+    lay = make_layout(problem, [np.array([0.0, 0.4, 1.0])] * problem.m)
+    z = rng.normal(size=lay.n) * 0.3
+    for which in ("kappa", "theta"):
+        res, vals, _ = evaluate(problem, lay, z, 0.37, which)
+        bl = system(problem, lay, z, 0.37, which)
+        A = lay.matrix(vals, bordered=False).toarray()
+        tol = 1e-11 * max(1.0, np.abs(A).max())
+        if not (np.abs(bl.res - res).max() < tol and np.abs(bl.dense() - A).max() < tol
+                and np.abs(bl.dpar - vals[len(vals) - lay.n:]).max() < tol):
+            raise NotImplementedError(f"der.bvp: the block kernel does not reproduce the "
+                                      f"conditions of {problem.name or 'this problem'}")
 
 
 class AbdLU:
