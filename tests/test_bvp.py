@@ -328,8 +328,7 @@ def test_block_kernel_checks_its_conditions_once_per_problem(monkeypatch):
     """A condition the kernel does not implement is refused, not solved wrongly."""
     problem = square_quarter(ALPHA, BETA, 20.0, 1.01)
     good = col.kernel_data(problem)
-    bad = {k: v for k, v in good.items() if k not in ("checked", "checking")}
-    bad["end_kind"] = 2                                  # closure instead of the free end
+    bad = {"seg": good["seg"], "cond": good["cond"]._replace(end_kind=2)}   # closure, not free
     monkeypatch.setattr(col, "kernel_data", lambda p: bad)
     layout = col.make_layout(problem, [np.linspace(0, 1, 4)] * problem.m)
     z = np.zeros(layout.n)

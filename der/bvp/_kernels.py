@@ -5,10 +5,21 @@ Each kernel has a numpy twin (``der.bvp.equations.rhs``/``rhs_jac`` for the poin
 """
 from __future__ import annotations
 
+from collections import namedtuple
+
 import numba
 import numpy as np
 
 NY = 13
+
+# Structured kernel arguments (numba takes named tuples of arrays; built by boundary.kernel_data)
+SegData = namedtuple("SegData", "xi k0 cn_a cn_b")
+SegData.__doc__ = "Segment data, each (m,): length over r, k0 r, kn r per unit kappa at 0 and 1."
+CondData = namedtuple("CondData", "s_idx s_val Ma Mb c0 ck end_kind Lc")
+CondData.__doc__ = """Conditions for ``system``: start rows ``Z[0, s_idx] - s_val`` (ns,);
+interfaces ``Ma ya_{j+1} + Mb yb_j - c0 - kappa ck`` ((m - 1, 13, 13), (m - 1, 13)); ``end_kind``
+0 free quarter end, 1 bending end, 2 full-ring closure; ``Lc`` (4, 4) the left multiplication by
+conj(gauge q) (closure)."""
 
 
 @numba.njit(cache=True)
@@ -155,8 +166,7 @@ def _jprod(A, B, out):
 
 
 @numba.njit(cache=True)
-def system(X, Z, sstart, xi, k0, cn_a, cn_b, a, b, kappa, dkap,
-           s_idx, s_val, Ma, Mb, c0, ck, end_kind, end_vec, end_dp, Lc, want_jac):
+def system(X, Z, sstart, seg, cond, a, b, kappa, dkap, end_vec, end_dp, want_jac):
     """Residual and structured Jacobian of the whole collocation system (all segments and
     conditions in one call), in the block form the ABD solver of ``der.bvp._abd`` takes.
 
@@ -164,14 +174,10 @@ def system(X, Z, sstart, xi, k0, cn_a, cn_b, a, b, kappa, dkap,
     ----------
     X : (N,) all mesh nodes, segment after segment (``sstart`` (m + 1,) first node of each).
     Z : (N, 13) nodal values (the flat unknown vector reshaped).
-    xi, k0, cn_a, cn_b : (m,) segment data.  kappa : kappa_n L / 2 pi.
+    seg : SegData.  cond : CondData.  a, b : alpha, beta.  kappa : kappa_n L / 2 pi.
     dkap : 1.0 if kappa is the continued parameter (d/dparam of the kappa terms), else 0.0.
-    s_idx, s_val : (ns,) start conditions ``Z[0, s_idx] - s_val``.
-    Ma, Mb, c0, ck : (m - 1, 13, 13), (m - 1, 13) interface conditions
-        ``Ma ya_{j+1} + Mb yb_j - c0 - kappa ck``.
-    end_kind : 0 free quarter end, 1 bending end (``end_vec`` the end quaternion, ``end_dp`` its
-        d/dparam rows), 2 full-ring closure (``end_vec[:3]`` gauge position, ``Lc`` (4, 4) the
-        left multiplication by conj(gauge q)).
+    end_vec, end_dp : (4,) bending end: the end quaternion and its d/dparam rows; closure: the
+        gauge position in ``end_vec[:3]``.
 
     Returns
     -------
@@ -182,6 +188,9 @@ def system(X, Z, sstart, xi, k0, cn_a, cn_b, a, b, kappa, dkap,
     Te : (13 - ns, 13) d(end rows)/dY_{N-1}.
     dpar : (13 N,) d res / d param.
     """
+    xi, k0, cn_a, cn_b = seg.xi, seg.k0, seg.cn_a, seg.cn_b
+    s_idx, s_val, Ma, Mb, c0, ck = cond.s_idx, cond.s_val, cond.Ma, cond.Mb, cond.c0, cond.ck
+    end_kind, Lc = cond.end_kind, cond.Lc
     N = X.shape[0]
     m = sstart.shape[0] - 1
     ns = s_idx.shape[0]
@@ -276,7 +285,7 @@ def system(X, Z, sstart, xi, k0, cn_a, cn_b, a, b, kappa, dkap,
 
 
 @numba.njit(cache=True)
-def diagnostics(X, Z, sstart, xi, k0, cn_a, cn_b, a, b, kappa, t1, t2):
+def diagnostics(X, Z, sstart, seg, a, b, kappa, t1, t2):
     """Interval errors and the energy integral of a discrete solution.
 
     Returns ``err`` (N - 1,): the relative collocation residual ``|S' - f(S)| / (1 + |f|)`` of the
@@ -284,6 +293,7 @@ def diagnostics(X, Z, sstart, xi, k0, cn_a, cn_b, a, b, kappa, t1, t2):
     points and the components; 0 on the interface blocks), and ``E = sum_j xi_j int_0^1 e ds``
     (Simpson on every interval, e = alpha (k1 - k0)^2 + beta (k2 - kn)^2 + k3^2).
     """
+    xi, k0, cn_a, cn_b = seg.xi, seg.k0, seg.cn_a, seg.cn_b
     N = X.shape[0]
     m = sstart.shape[0] - 1
     err = np.zeros(N - 1)

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from der.bvp._kernels import CondData, SegData
 
 NY = 13
 IN, IK, IP, IQ = 0, 3, 6, 9
@@ -224,10 +225,8 @@ def _kernel_data(problem):
     """The conditions as constant arrays for ``der.bvp._kernels.system`` (its numpy twin is
     :func:`conditions`; the tests compare them).
 
-    Returns a dict: ``s_idx``, ``s_val`` (start rows ``ya_0[s_idx] - s_val``), ``Ma``, ``Mb``,
-    ``c0``, ``ck`` (interfaces, stacked), ``end_kind`` (0 free quarter end, 1 bending end, 2
-    closure), ``gauge_p`` (3,), ``Lc`` (4, 4) and the segment arrays ``xi``, ``k0``, ``cn_a``,
-    ``cn_b``.
+    Returns a dict: ``seg`` (``_kernels.SegData``) and ``cond`` (``_kernels.CondData``: start
+    rows, stacked interface blocks, the kind of end and the closure's rotation).
     """
     m = problem.m
     if problem.model == "quarter":
@@ -242,17 +241,15 @@ def _kernel_data(problem):
     stack = lambda i, shape: (np.array([b[i] for b in blocks]) if blocks else np.zeros(shape))
     conj = np.array([1.0, -1.0, -1.0, -1.0])
     segs = problem.segments
-    out = {"s_idx": s_idx, "s_val": s_val,
-           "Ma": stack(0, (0, NY, NY)), "Mb": stack(1, (0, NY, NY)),
-           "c0": stack(2, (0, NY)), "ck": stack(3, (0, NY)), "end_kind": end_kind,
-           "gauge_p": np.asarray(problem.gauge_p, float),
-           "Lc": qmul_left(np.asarray(problem.gauge_q, float) * conj),
-           "xi": np.array([s.xi for s in segs]), "k0": np.array([s.k0 for s in segs]),
-           "cn_a": np.array([s.cn_a for s in segs]), "cn_b": np.array([s.cn_b for s in segs])}
-    for v in out.values():
+    seg = SegData(*(np.array([getattr(s, f) for s in segs]) for f in SegData._fields))
+    cond = CondData(s_idx, s_val, stack(0, (0, NY, NY)), stack(1, (0, NY, NY)),
+                    stack(2, (0, NY)), stack(3, (0, NY)), end_kind,
+                    qmul_left(np.asarray(problem.gauge_q, float) * conj))
+    for v in (*seg, *cond):
         if isinstance(v, np.ndarray):
             v.setflags(write=False)
-    return out      # collocation.system adds "checked" after its one-time self-check
+    # collocation.system adds "checked" after its one-time self-check
+    return {"seg": seg, "cond": cond}
 
 
 def end_values(problem, param, which):

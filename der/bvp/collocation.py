@@ -261,10 +261,9 @@ def system(problem, layout, z, param, which="kappa", want_jac=True):
         d["checked"] = True
     kappa = param if which == "kappa" else problem.kappa
     ev, edp = end_values(problem, param, which)
-    out = _kernels.system(layout.X, z.reshape(-1, NY), layout.sstart, d["xi"], d["k0"], d["cn_a"],
-                          d["cn_b"], problem.alpha, problem.beta, kappa,
-                          1.0 if which == "kappa" else 0.0, d["s_idx"], d["s_val"], d["Ma"],
-                          d["Mb"], d["c0"], d["ck"], d["end_kind"], ev, edp, d["Lc"], want_jac)
+    out = _kernels.system(layout.X, z.reshape(-1, NY), layout.sstart, d["seg"], d["cond"],
+                          problem.alpha, problem.beta, kappa, 1.0 if which == "kappa" else 0.0,
+                          ev, edp, want_jac)
     return Blocks(*out)
 
 
@@ -349,9 +348,8 @@ def diagnose(problem, layout, z, param, which="kappa"):
     ``U L / (G J)`` from one kernel call (``_kernels.diagnostics``)."""
     d = kernel_data(problem)
     kappa = param if which == "kappa" else problem.kappa
-    err, tot = _kernels.diagnostics(layout.X, z.reshape(-1, NY), layout.sstart, d["xi"], d["k0"],
-                                    d["cn_a"], d["cn_b"], problem.alpha, problem.beta, kappa,
-                                    LOBATTO[0], LOBATTO[1])
+    err, tot = _kernels.diagnostics(layout.X, z.reshape(-1, NY), layout.sstart, d["seg"],
+                                    problem.alpha, problem.beta, kappa, LOBATTO[0], LOBATTO[1])
     st = layout.sstart
     errs = [err[st[j]:st[j + 1] - 1] for j in range(layout.m)]
     return errs, problem.eta / 2 * problem.L_over_r * tot
