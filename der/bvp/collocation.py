@@ -269,18 +269,22 @@ def system(problem, layout, z, param, which="kappa", want_jac=True):
 
 def _check_kernel(problem):
     """Once per problem: the block kernel's conditions (``boundary.kernel_data``, written for the
-    condition kinds that exist) must reproduce ``boundary.conditions`` and the pattern-order twin;
-    raises NotImplementedError otherwise (a new kind of condition needs the kernel extended)."""
+    condition kinds that exist) must reproduce ``boundary.conditions``, residual, Jacobian and
+    d/dparam; raises NotImplementedError otherwise (a new kind of condition needs the kernel
+    extended)."""
     rng = np.random.default_rng(0)
     lay = make_layout(problem, [np.array([0.0, 0.4, 1.0])] * problem.m)
-    z = rng.normal(size=lay.n) * 0.3
+    Z = rng.normal(size=(lay.M.sum(), NY)) * 0.3
+    ia, ib = lay.sstart[:-1], lay.sstart[1:] - 1
+    r13 = np.arange(NY)
+    cols = np.concatenate([np.r_[NY * a + r13, NY * b + r13] for a, b in zip(ia, ib)])
     for which in ("kappa", "theta"):
-        res, vals, _ = evaluate(problem, lay, z, 0.37, which)
-        bl = system(problem, lay, z, 0.37, which)
-        A = lay.matrix(vals, bordered=False).toarray()
-        tol = 1e-11 * max(1.0, np.abs(A).max())
-        if not (np.abs(bl.res - res).max() < tol and np.abs(bl.dense() - A).max() < tol
-                and np.abs(bl.dpar - vals[len(vals) - lay.n:]).max() < tol):
+        res, E, dp = conditions(problem, Z[ia], Z[ib], 0.37, which)
+        bl = system(problem, lay, Z.ravel(), 0.37, which)
+        Ek = bl.dense()[lay.bcrow][:, cols]
+        tol = 1e-12 * max(1.0, np.abs(E).max(), np.abs(res).max())
+        if not (np.abs(bl.res[lay.bcrow] - res).max() < tol and np.abs(Ek - E).max() < tol
+                and np.abs(bl.dpar[lay.bcrow] - dp).max() < tol):
             raise NotImplementedError(f"der.bvp: the block kernel does not reproduce the "
                                       f"conditions of {problem.name or 'this problem'}")
 
