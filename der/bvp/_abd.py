@@ -171,16 +171,24 @@ def solve(P, piv, cols, nrow, ncol, ns, skip, b):
         o = NY * k
         for p in range(nc - 1, -1, -1):
             c = cols[k, p]
-            v = y[k, p]
+            row = P[k, p]
+            v0 = y[k, p]
+            v1 = 0.0
+            v2 = 0.0
+            v3 = 0.0
+            if k < N - 1:                   # four partial sums: the chain is latency-bound
+                for j in range(0, 12, 4):
+                    v0 -= row[NY + j] * x[o + NY + j]
+                    v1 -= row[NY + j + 1] * x[o + NY + j + 1]
+                    v2 -= row[NY + j + 2] * x[o + NY + j + 2]
+                    v3 -= row[NY + j + 3] * x[o + NY + j + 3]
+                v0 -= row[2 * NY - 1] * x[o + 2 * NY - 1]
             for q in range(p + 1, nc):
                 cq = cols[k, q]
-                v -= P[k, p, cq] * x[o + cq]
-            if k < N - 1:
-                for j in range(NY):
-                    v -= P[k, p, NY + j] * x[o + NY + j]
+                v1 -= row[cq] * x[o + cq]
             if skip >= 0:
-                v -= P[k, p, W - 1] * xp
-            x[o + c] = v / P[k, p, c]
+                v2 -= row[W - 1] * xp
+            x[o + c] = ((v0 + v1) + (v2 + v3)) / row[c]
     if skip >= 0:
         x[skip] = xp
     return x
