@@ -113,6 +113,62 @@ def test_sparsity_pattern(name):
     assert len(set(layout.bcrow) | set(np.nonzero(pattern[:n].any(1))[0])) == n
 
 
+@pytest.mark.parametrize("name", sorted(PROBLEMS))
+def test_block_system_matches_pattern_twin(name):
+    """The fused kernel (all segments and conditions, block form) against the per-segment
+    kernel plus ``boundary.conditions`` in pattern order."""
+    problem, which, layout, z, p = _small_system(name)
+    res, vals, _ = col.evaluate(problem, layout, z, p, which)
+    bl = col.system(problem, layout, z, p, which)
+    np.testing.assert_allclose(bl.res, res, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(bl.dense(), layout.matrix(vals, bordered=False).toarray(),
+                               rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(bl.dpar, vals[len(vals) - layout.n:], rtol=1e-13, atol=1e-13)
+
+
+@pytest.mark.parametrize("name", sorted(PROBLEMS))
+def test_abd_solver_matches_dense_solve(name):
+    """Staircase LU of G_z and of the bordered matrix (every kind of pivot component) against
+    numpy's dense solve."""
+    problem, which, layout, z, p = _small_system(name, seed=4)
+    _, vals, _ = col.evaluate(problem, layout, z, p, which)
+    bl = col.system(problem, layout, z, p, which)
+    n = layout.n
+    rng = np.random.default_rng(5)
+    b = rng.normal(size=n)
+    A = layout.matrix(vals, bordered=False).toarray()
+    np.testing.assert_allclose(col.AbdLU(bl).solve(b), np.linalg.solve(A, b),
+                               rtol=1e-8, atol=1e-8 * np.abs(np.linalg.solve(A, b)).max())
+    done = 0
+    for i in (0, 3, 14, n // 2, n - 3, n):
+        Bm = layout.bordered(vals, i).toarray()
+        if np.linalg.cond(Bm) > 1e10:        # a random point: some components cannot pivot
+            continue
+        b = rng.normal(size=n + 1)
+        x = np.linalg.solve(Bm, b)
+        np.testing.assert_allclose(col.AbdLU(bl, i).solve(b), x, rtol=1e-8,
+                                   atol=1e-8 * np.abs(x).max())
+        done += 1
+    assert done >= 4
+
+
+def test_abd_solver_reports_a_singular_matrix():
+    problem, which, layout, z, p = _small_system("quarter-II")
+    bl = col.system(problem, layout, z, p, which)
+    bl.C[2] = 0.0                                  # block 2 rows vanish: exactly singular
+    with pytest.raises(RuntimeError):
+        col.AbdLU(bl)
+
+
+@pytest.mark.parametrize("name", sorted(PROBLEMS))
+def test_diagnostics_kernel_matches_numpy_twins(name):
+    problem, which, layout, z, p = _small_system(name, seed=6)
+    errs, U = col.diagnose(problem, layout, z, p, which)
+    for e, en in zip(errs, col.interval_errors_numpy(problem, layout, z, p, which)):
+        np.testing.assert_allclose(e, en, rtol=1e-12, atol=1e-14)
+    assert U == pytest.approx(col.energy_numpy(problem, layout, z, p, which), rel=1e-12)
+
+
 def test_flat_ring_is_the_solution_at_zero():
     problem = square_quarter(ALPHA, BETA)
     s = solve(problem, 0.0)
@@ -245,3 +301,37 @@ def test_reference_path_within_tolerance(tmp_path):
                          capture_output=True, text=True)
     assert out.returncode == 0, out.stdout
     np.testing.assert_allclose(path.folds[:, 0], [0.52354, 0.46024, 1.50829, 1.48699], atol=2e-5)
+
+
+def test_chord_newton_lands_on_the_newton_solution():
+    """Chord updates (factorization reused) converge to the same discrete solution as Newton, to
+    the same residual level, with fewer factorizations."""
+    problem = square_quarter(ALPHA, BETA, imperfection=1.001)
+    s = solve(problem, 0.3)
+    lay = s.layout
+    start = s.z * (1 + 1e-3 * np.sin(np.arange(lay.n)))       # a perturbed start
+    a = col.newton(problem, lay, start, 0.3, chord=True)
+    b = col.newton(problem, lay, start, 0.3, chord=False)
+    assert a.success and b.success
+    assert a.nfactor < b.nfactor
+    assert a.residual < 1e-9 and b.residual < 1e-9
+    np.testing.assert_allclose(a.z, b.z, rtol=0, atol=1e-8 * np.abs(b.z).max())
+
+
+def test_trace_keeps_a_time_budget():
+    path = trace(square_quarter(ALPHA, BETA), 0.0, 1.0, time_budget_s=0.0)
+    assert not path.success and path.status == 3 and "time budget" in path.message
+    assert len(path.param) == 1                     # only the start point
+
+
+def test_block_kernel_checks_its_conditions_once_per_problem(monkeypatch):
+    """A condition the kernel does not implement is refused, not solved wrongly."""
+    problem = square_quarter(ALPHA, BETA, 20.0, 1.01)
+    good = col.kernel_data(problem)
+    bad = {"seg": good["seg"], "cond": good["cond"]._replace(end_kind=2)}   # closure, not free
+    monkeypatch.setattr(col, "kernel_data", lambda p: bad)
+    layout = col.make_layout(problem, [np.linspace(0, 1, 4)] * problem.m)
+    z = np.zeros(layout.n)
+    for _ in range(2):
+        with pytest.raises(NotImplementedError):
+            col.system(problem, layout, z, 0.1)

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from der.bvp._kernels import CondData, SegData
 
 NY = 13
 IN, IK, IP, IQ = 0, 3, 6, 9
@@ -201,3 +202,64 @@ def conditions(problem, ya, yb, param, which="kappa"):
     out = rows.arrays()
     assert out[0].shape == (NY * m,), out[0].shape
     return out
+
+
+_KERNEL_DATA = {}
+
+
+def kernel_data(problem):
+    """Cached :func:`_kernel_data` (keyed by identity: hashing the problem costs more than the
+    kernel call it serves)."""
+    hit = _KERNEL_DATA.get(id(problem))
+    if hit is not None and hit[0] is problem:
+        return hit[1]
+    if len(_KERNEL_DATA) > 256:
+        _KERNEL_DATA.clear()
+    data = _kernel_data(problem)
+    _KERNEL_DATA[id(problem)] = (problem, data)
+    return data
+
+
+@functools.lru_cache(maxsize=256)
+def _kernel_data(problem):
+    """The conditions as constant arrays for ``der.bvp._kernels.system`` (its numpy twin is
+    :func:`conditions`; the tests compare them).
+
+    Returns a dict: ``seg`` (``_kernels.SegData``) and ``cond`` (``_kernels.CondData``: start
+    rows, stacked interface blocks, the kind of end and the closure's rotation).
+    """
+    m = problem.m
+    if problem.model == "quarter":
+        s_idx = np.array([1, 5, 6, 8, 10, 11], np.int64)
+        s_val = np.zeros(6)
+        end_kind = 0 if problem.load == "free" else 1
+    else:
+        s_idx = np.arange(IP, IQ + 4, dtype=np.int64)
+        s_val = np.r_[problem.gauge_p, problem.gauge_q].astype(float)
+        end_kind = 2
+    blocks = [_interface_block(problem, j) for j in range(m - 1)]
+    stack = lambda i, shape: (np.array([b[i] for b in blocks]) if blocks else np.zeros(shape))
+    conj = np.array([1.0, -1.0, -1.0, -1.0])
+    segs = problem.segments
+    seg = SegData(*(np.array([getattr(s, f) for s in segs]) for f in SegData._fields))
+    cond = CondData(s_idx, s_val, stack(0, (0, NY, NY)), stack(1, (0, NY, NY)),
+                    stack(2, (0, NY)), stack(3, (0, NY)), end_kind,
+                    qmul_left(np.asarray(problem.gauge_q, float) * conj))
+    for v in (*seg, *cond):
+        if isinstance(v, np.ndarray):
+            v.setflags(write=False)
+    # collocation.system adds "checked" after its one-time self-check
+    return {"seg": seg, "cond": cond}
+
+
+def end_values(problem, param, which):
+    """``(end_vec (4,), end_dp (4,))`` of the end conditions at ``param`` for the kernel: the bending
+    end quaternion and its d/dparam rows (zero unless ``which == "theta"``), or the gauge
+    position for the full ring."""
+    if problem.model == "full":
+        return np.r_[problem.gauge_p, 0.0], np.zeros(4)
+    if problem.load == "bend":
+        theta = param if which == "theta" else problem.theta
+        q, dq = bend_quaternion(theta)
+        return q, (-dq if which == "theta" else np.zeros(4))
+    return np.zeros(4), np.zeros(4)

@@ -1,24 +1,29 @@
-"""Collocation on per-segment meshes: residual, sparse analytic Jacobian, Newton, mesh adaptation.
+"""Collocation on per-segment meshes: residual, analytic Jacobian, Newton, mesh adaptation.
 
 Each segment ``j`` has its own mesh ``x_j`` (M_j nodes in [0, 1]); the unknowns are all nodal
-values, stacked segment by segment (``Y_j`` of shape (M_j, 13), node-major). The residual is
+values, stacked segment by segment (``Y_j`` of shape (M_j, 13), node-major). The residual has
 ``13 (M_j - 1)`` Lobatto IIIA (Hermite-Simpson, 4th order, as in scipy's ``solve_bvp``) rows per
-segment followed by the ``13 m`` boundary/interface rows of ``der.bvp.boundary``; it is square.
-The continuation parameter is one extra unknown, appended last.
+segment and the ``13 m`` boundary/interface rows of ``der.bvp.boundary``, ordered along the ring
+(see ``Layout``); it is square. The continuation parameter is one extra unknown, appended last.
+
+The solver works on the block form (``system`` -> ``Blocks``, factored by ``AbdLU``, the
+staircase elimination of ``der.bvp._abd``); ``evaluate`` and ``Layout.matrix`` give the same
+Jacobian in sparse pattern order, for the tests.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
-from der.bvp import _kernels
-from der.bvp.boundary import conditions, n_start_conditions, sparsity
+from der.bvp import _abd, _kernels
+from der.bvp.boundary import conditions, end_values, kernel_data, n_start_conditions, sparsity
 from der.bvp.equations import NY, energy_density
 
-PERMC = "NATURAL"   # the pattern is banded by construction (see Layout)
+CHORD_MARGIN = 0.01  # a chord update converges linearly: certify two more digits (the residual
+                     # then stays at the level Newton's quadratic last step reached, ~1e-11)
 LOBATTO = (0.5 - np.sqrt(21) / 14, 0.5 + np.sqrt(21) / 14)   # interior 4-point Lobatto nodes
 
 
@@ -50,24 +55,44 @@ class Layout:
         M = np.array([len(x) for x in self.meshes])
         self.m, self.M, self.nstart = m, M, nstart
         self.bc_mask = np.ones((NY * m, 2 * NY * m), bool) if bc_mask is None else bc_mask
-        self.off = np.r_[0, np.cumsum(NY * M)]
+        self.off = np.concatenate(([0], np.cumsum(NY * M)))
         self.n = int(self.off[-1])
         self.ia = self.off[:-1].copy()                       # first column of ya_j
         self.ib = self.off[:-1] + NY * (M - 1)               # first column of yb_j
         ncol = NY * (M - 1)
-        self.crow = nstart + np.r_[0, np.cumsum(ncol + NY)[:-1]]
+        self.crow = nstart + np.concatenate(([0], np.cumsum(ncol + NY)[:-1]))
         bcrow = [np.arange(nstart)]
         for j in range(m - 1):
             bcrow.append(self.crow[j] + ncol[j] + np.arange(NY))
         bcrow.append(self.crow[-1] + ncol[-1] + np.arange(NY * m - nstart - NY * (m - 1)))
         self.bcrow = np.concatenate(bcrow)
-        self._build_pattern()
+        self.X = np.concatenate(self.meshes)                 # all nodes, in ring order
+        self.sstart = np.concatenate(([0], np.cumsum(M))).astype(np.int64)   # segment starts
+        self.weights = self._l2_weights()
+        self.weights1 = np.append(self.weights, 1.0)        # with the parameter's weight
+        self.sqrt_weights1 = np.sqrt(self.weights1)
+        self._pattern = False
 
     def like(self, meshes):
         """A layout for other meshes of the same problem."""
         return Layout(meshes, self.scales, self.nstart, self.bc_mask)
 
+    @property
+    def rows(self):
+        self._build_pattern()
+        return self._rows
+
+    @property
+    def cols(self):
+        self._build_pattern()
+        return self._cols
+
     def _build_pattern(self):
+        """COO pattern and CSC permutations of the sparse form (built on first use: the
+        solver itself uses the block form of ``system`` and ``AbdLU``)."""
+        if self._pattern:
+            return
+        self._pattern = True
         r13 = np.arange(NY)
         rr, cc = [], []
         for j in range(self.m):
@@ -83,27 +108,29 @@ class Layout:
         n = self.n
         rr.append(np.arange(n)); cc.append(np.full(n, n))                   # d/dparam column
         rr.append(np.full(n + 1, n)); cc.append(np.arange(n + 1))           # arclength row
-        self.rows, self.cols = np.concatenate(rr), np.concatenate(cc)
-        nnz = len(self.rows)
-        P = sp.coo_matrix((np.arange(1, nnz + 1, dtype=float), (self.rows, self.cols)),
+        self._rows, self._cols = np.concatenate(rr), np.concatenate(cc)
+        nnz = len(self._rows)
+        P = sp.coo_matrix((np.arange(1, nnz + 1, dtype=float), (self._rows, self._cols)),
                           shape=(n + 1, n + 1)).tocsc()
         self._perm = P.data.astype(np.int64) - 1
         self._indices, self._indptr = P.indices, P.indptr
         k = nnz - 2 * n - 1
-        Q = sp.coo_matrix((np.arange(1, k + 1, dtype=float), (self.rows[:k], self.cols[:k])),
+        Q = sp.coo_matrix((np.arange(1, k + 1, dtype=float), (self._rows[:k], self._cols[:k])),
                           shape=(n, n)).tocsc()
         self._perm_sq = Q.data.astype(np.int64) - 1
         self._indices_sq, self._indptr_sq = Q.indices, Q.indptr
-        self.weights = self._l2_weights()
 
     def _l2_weights(self):
         """Trapezoid weights of the nodal unknowns for a mesh-independent L2 inner product."""
-        w = []
+        wn = []
         for x in self.meshes:
-            h = np.diff(x)
-            wn = np.r_[h, 0] / 2 + np.r_[0, h] / 2
-            w.append((wn[:, None] * self.scales[None, :] ** 2).ravel())
-        return np.concatenate(w) / self.m
+            h = np.diff(x) / 2
+            w = np.empty(len(x))
+            w[:-1] = h
+            w[-1] = 0.0
+            w[1:] += h
+            wn.append(w)
+        return (np.concatenate(wn)[:, None] * (self.scales ** 2 / self.m)[None, :]).ravel()
 
     def split(self, z):
         """Flat nodal vector (n,) -> list of (M_j, 13) views."""
@@ -114,6 +141,7 @@ class Layout:
 
     def bordered(self, vals, i):
         """CSC matrix ``[G_z G_p; e_i^T]`` (n + 1, n + 1) from ``evaluate``'s values."""
+        self._build_pattern()
         n = self.n
         k = len(self._perm_sq)
         data = vals[:k][self._perm_sq]
@@ -134,6 +162,7 @@ class Layout:
 
     def matrix(self, vals, bordered):
         """CSC matrix from values listed in pattern order."""
+        self._build_pattern()
         if bordered:
             return sp.csc_matrix((vals[self._perm], self._indices, self._indptr),
                                  shape=(self.n + 1, self.n + 1))
@@ -182,6 +211,122 @@ def evaluate(problem, layout, z, param, which="kappa", want_jac=True):
     return res, vals, {"F": Fs, "Ym": Yms}
 
 
+class Blocks:
+    """The collocation system at one point in the block form of ``der.bvp._abd``.
+
+    res (n,), T0 (ns, 13), C (N - 1, 13, 26), Te (13 - ns, 13), dpar (n,): see
+    ``_kernels.system``. ``column(i)`` is column i of G_z (n,).
+    """
+
+    __slots__ = ("res", "T0", "C", "Te", "dpar", "ns")
+
+    def __init__(self, res, T0, C, Te, dpar):
+        self.res, self.T0, self.C, self.Te, self.dpar = res, T0, C, Te, dpar
+        self.ns = T0.shape[0]
+
+    def column(self, i):
+        """Column ``i`` of G_z, dense (n,)."""
+        n, ns = len(self.res), self.ns
+        k, c = divmod(i, NY)
+        col = np.zeros(n)
+        N = n // NY
+        if k == 0:
+            col[:ns] = self.T0[:, c]
+        else:
+            col[ns + NY * (k - 1):ns + NY * k] = self.C[k - 1, :, NY + c]
+        if k < N - 1:
+            col[ns + NY * k:ns + NY * (k + 1)] = self.C[k, :, c]
+        else:
+            col[ns + NY * k:] = self.Te[:, c]
+        return col
+
+    def dense(self):
+        """G_z as a dense array (tests)."""
+        return np.column_stack([self.column(i) for i in range(len(self.res))])
+
+
+def system(problem, layout, z, param, which="kappa", want_jac=True):
+    """Residual and Jacobian blocks of the whole system in one kernel call (``Blocks``).
+
+    Same residual as :func:`evaluate` (its pattern-order twin, built from the per-segment kernel
+    and ``boundary.conditions``); the tests compare the two.
+    """
+    d = kernel_data(problem)
+    if not d.get("checked") and not d.get("checking"):
+        d["checking"] = True
+        try:
+            _check_kernel(problem)
+        finally:
+            d["checking"] = False
+        d["checked"] = True
+    kappa = param if which == "kappa" else problem.kappa
+    ev, edp = end_values(problem, param, which)
+    out = _kernels.system(layout.X, z.reshape(-1, NY), layout.sstart, d["seg"], d["cond"],
+                          problem.alpha, problem.beta, kappa, 1.0 if which == "kappa" else 0.0,
+                          ev, edp, want_jac)
+    return Blocks(*out)
+
+
+def _check_kernel(problem):
+    """Once per problem: the block kernel's conditions (``boundary.kernel_data``, written for the
+    condition kinds that exist) must reproduce ``boundary.conditions``, residual, Jacobian and
+    d/dparam; raises NotImplementedError otherwise (a new kind of condition needs the kernel
+    extended)."""
+    rng = np.random.default_rng(0)
+    lay = make_layout(problem, [np.array([0.0, 0.4, 1.0])] * problem.m)
+    Z = rng.normal(size=(lay.M.sum(), NY)) * 0.3
+    ia, ib = lay.sstart[:-1], lay.sstart[1:] - 1
+    r13 = np.arange(NY)
+    cols = np.concatenate([np.r_[NY * a + r13, NY * b + r13] for a, b in zip(ia, ib)])
+    for which in ("kappa", "theta"):
+        res, E, dp = conditions(problem, Z[ia], Z[ib], 0.37, which)
+        bl = system(problem, lay, Z.ravel(), 0.37, which)
+        Ek = bl.dense()[lay.bcrow][:, cols]
+        tol = 1e-12 * max(1.0, np.abs(E).max(), np.abs(res).max())
+        if not (np.abs(bl.res[lay.bcrow] - res).max() < tol and np.abs(Ek - E).max() < tol
+                and np.abs(bl.dpar[lay.bcrow] - dp).max() < tol):
+            raise NotImplementedError(f"der.bvp: the block kernel does not reproduce the "
+                                      f"conditions of {problem.name or 'this problem'}")
+
+
+class AbdLU:
+    """Factors of the collocation matrix (``bordered=None``: G_z) or of the bordered matrix
+    ``[G_z G_p; e_i^T]`` (``bordered=i``), by the staircase elimination of ``der.bvp._abd``.
+
+    ``solve(b)`` takes (n,) or, bordered, (n + 1,) right-hand sides. Raises ``RuntimeError``
+    when a pivot is exactly zero (as SuperLU does).
+    """
+
+    def __init__(self, blocks, bordered=None):
+        n = len(blocks.res)
+        self.n, self.ns, self.i = n, blocks.ns, bordered
+        if bordered is None:
+            skip, dcol, self._c = -1, np.zeros(0), None
+        elif bordered < n:
+            skip, dcol, self._c = bordered, blocks.dpar, blocks.column(bordered)
+        else:
+            skip, dcol, self._c = -1, np.zeros(0), blocks.dpar
+        self.skip = skip
+        *self._f, status = _abd.factor(blocks.T0, blocks.C, blocks.Te, dcol, skip)
+        if status != 0:
+            raise RuntimeError("Factor is exactly singular")
+
+    def solve(self, b):
+        n = self.n
+        if self.i is None:
+            return _abd.solve(*self._f, self.ns, self.skip, np.ascontiguousarray(b, float))
+        beta = float(b[n])
+        out = np.empty(n + 1)
+        out[:n] = _abd.solve(*self._f, self.ns, self.skip,
+                             b[:n] - beta * self._c if beta != 0.0 else b[:n])
+        if self.i < n:
+            out[n] = out[self.i]
+            out[self.i] = beta
+        else:
+            out[n] = beta
+        return out
+
+
 def residual_norm(problem, layout, z, param, which="kappa"):
     """Max-norm of the collocation and boundary residual."""
     return float(np.abs(evaluate(problem, layout, z, param, which, want_jac=False)[0]).max())
@@ -202,9 +347,27 @@ def _hermite(x, Y, F, t):
     return S, dS
 
 
+def diagnose(problem, layout, z, param, which="kappa"):
+    """Interval errors (list of (M_j - 1,) arrays, see :func:`interval_errors`) and the energy
+    ``U L / (G J)`` from one kernel call (``_kernels.diagnostics``)."""
+    d = kernel_data(problem)
+    kappa = param if which == "kappa" else problem.kappa
+    err, tot = _kernels.diagnostics(layout.X, z.reshape(-1, NY), layout.sstart, d["seg"],
+                                    problem.alpha, problem.beta, kappa, LOBATTO[0], LOBATTO[1])
+    st = layout.sstart
+    errs = [err[st[j]:st[j + 1] - 1] for j in range(layout.m)]
+    return errs, problem.eta / 2 * problem.L_over_r * tot
+
+
 def interval_errors(problem, layout, z, param, which="kappa"):
     """Relative collocation residual ``|S' - f(S)| / (1 + |f|)`` per interval (max over the two
-    interior Lobatto points and the components), a list of arrays (M_j - 1,)."""
+    interior Lobatto points and the components), a list of arrays (M_j - 1,). Kernel version of
+    :func:`interval_errors_numpy`."""
+    return diagnose(problem, layout, z, param, which)[0]
+
+
+def interval_errors_numpy(problem, layout, z, param, which="kappa"):
+    """Numpy twin of :func:`interval_errors` (the tests compare them)."""
     kappa = param if which == "kappa" else problem.kappa
     _, _, aux = evaluate(problem, layout, z, param, which, want_jac=False)
     out = []
@@ -219,32 +382,38 @@ def interval_errors(problem, layout, z, param, which="kappa"):
     return out
 
 
-def refine(problem, layout, z, param, tol, which="kappa", max_nodes=2000):
+def refine(problem, layout, z, param, tol, which="kappa", max_nodes=2000, errs=None):
     """Insert nodes where the interval error exceeds ``tol``.
 
     Returns ``(layout_new, z_new, changed, errs)``; z_new is the Hermite interpolant of z, errs the
-    interval errors on the old mesh.
+    interval errors on the old mesh (pass them as ``errs`` if already computed).
     """
-    errs = interval_errors(problem, layout, z, param, which)
+    if errs is None:
+        errs = interval_errors(problem, layout, z, param, which)
     if max(e.max() for e in errs) <= tol:
         return layout, z, False, errs
-    _, _, aux = evaluate(problem, layout, z, param, which, want_jac=False)
+    kappa = param if which == "kappa" else problem.kappa
     meshes, Ys = [], []
-    for x, Y, F, e in zip(layout.meshes, layout.split(z), aux["F"], errs):
-        if len(x) >= max_nodes:
+    for seg, x, Y, e in zip(problem.segments, layout.meshes, layout.split(z), errs):
+        code = (e > tol).astype(np.int64) + (e > 100 * tol)   # nodes to insert per interval
+        if len(x) >= max_nodes or not code.any():
             meshes.append(x); Ys.append(Y); continue
-        one, two = (e > tol) & (e <= 100 * tol), e > 100 * tol
-        S1, _ = _hermite(x, Y, F, [0.5])
-        S2, _ = _hermite(x, Y, F, [1 / 3, 2 / 3])
+        F = _kernels.point_rhs(x, Y, seg.xi, seg.k0, seg.cn_a, seg.cn_b, problem.alpha,
+                               problem.beta, kappa)[0]
+        S, _ = _hermite(x, Y, F, [1 / 3, 0.5, 2 / 3])
         h = np.diff(x)
-        xs, ys = [x[:1]], [Y[:1]]
-        for i in range(len(h)):
-            if two[i]:
-                xs.append(x[i] + h[i] * np.array([1 / 3, 2 / 3])); ys.append(S2[i])
-            elif one[i]:
-                xs.append(x[i:i + 1] + h[i] / 2); ys.append(S1[i])
-            xs.append(x[i + 1:i + 2]); ys.append(Y[i + 1:i + 2])
-        meshes.append(np.concatenate(xs)); Ys.append(np.concatenate(ys))
+        ends = np.cumsum(code + 1)              # new index of each interval's right node
+        xs = np.empty(ends[-1] + 1); ys = np.empty((ends[-1] + 1, NY))
+        xs[0], ys[0] = x[0], Y[0]
+        xs[ends], ys[ends] = x[1:], Y[1:]
+        one, two = code == 1, code == 2
+        xs[ends[one] - 1] = x[:-1][one] + h[one] / 2
+        ys[ends[one] - 1] = S[one, 1]
+        xs[ends[two] - 2] = x[:-1][two] + h[two] * (1 / 3)
+        ys[ends[two] - 2] = S[two, 0]
+        xs[ends[two] - 1] = x[:-1][two] + h[two] * (2 / 3)
+        ys[ends[two] - 1] = S[two, 2]
+        meshes.append(xs); Ys.append(ys)
     new = layout.like(meshes)
     return new, new.join(Ys), True, errs
 
@@ -275,12 +444,19 @@ def interpolate(layout_from, z, layout_to):
     """Piecewise-linear transfer of a nodal vector to another set of meshes (predictors only)."""
     out = []
     for xf, Y, xt in zip(layout_from.meshes, layout_from.split(z), layout_to.meshes):
-        out.append(np.column_stack([np.interp(xt, xf, Y[:, c]) for c in range(NY)]))
+        i = np.clip(np.searchsorted(xf, xt, side="right") - 1, 0, len(xf) - 2)
+        w = ((xt - xf[i]) / (xf[i + 1] - xf[i]))[:, None]
+        out.append(Y[i] * (1 - w) + Y[i + 1] * w)
     return layout_to.join(out)
 
 
 def energy(problem, layout, z, param, which="kappa"):
     """Strain energy of the whole ring, ``U L / (G J)`` (Simpson on every interval)."""
+    return diagnose(problem, layout, z, param, which)[1]
+
+
+def energy_numpy(problem, layout, z, param, which="kappa"):
+    """Numpy twin of :func:`energy` (the tests compare them)."""
     kappa = param if which == "kappa" else problem.kappa
     _, _, aux = evaluate(problem, layout, z, param, which, want_jac=False)
     total = 0.0
@@ -294,7 +470,9 @@ def energy(problem, layout, z, param, which="kappa"):
 @dataclass
 class NewtonResult:
     """Outcome of one Newton solve: ``z`` (n,), ``param``, ``success``, ``status`` (0 converged,
-    1 iteration limit, 2 singular Jacobian, 3 diverged), ``message``, ``niter``, ``residual``."""
+    1 iteration limit, 2 singular Jacobian, 3 diverged), ``message``, ``niter`` (residual
+    evaluations), ``residual``, ``lu`` (the last factorization: the Jacobian at an earlier
+    iterate) and ``nfactor`` (factorizations)."""
 
     z: np.ndarray
     param: float
@@ -304,73 +482,104 @@ class NewtonResult:
     niter: int
     residual: float
     lu: object = None
+    nfactor: int = 0
+    U: float = float("nan")     # U L / GJ of the converged point (set by the continuation)
 
 
 def pivot_index(layout, t):
     """Component of ``t`` (n + 1,) that parametrizes the curve locally: the largest weighted one."""
-    return int(np.argmax(np.abs(t) * np.sqrt(np.r_[layout.weights, 1.0])))
+    return int(np.argmax(np.abs(t) * layout.sqrt_weights1))
 
 
-def newton(problem, layout, z0, param0, which="kappa", arclength=None, tol=1e-9, maxiter=12):
+def newton(problem, layout, z0, param0, which="kappa", arclength=None, tol=1e-9, maxiter=12,
+           chord=True, max_evals=30):
     """Newton's method on the collocation system.
 
     ``arclength=None``: parameter fixed, square system in z. Otherwise ``(i, value)``: the
     parameter is an unknown and the local parametrization ``(z, param)[i] = value`` closes the
     system (Rheinboldt's choice of ``i``, the largest tangent component, keeps the bordered matrix
     nonsingular through folds and sparse: its last row is a unit vector). The start
-    ``(z0, param0)`` must satisfy the condition. Converged when the scaled update is below
-    ``tol`` and the residual below 1e-6.
+    ``(z0, param0)`` must satisfy the condition.
+
+    ``chord``: reuse the factorization while it contracts well (update ratio below 0.3): from a
+    good predictor the Jacobian at the first iterate is accurate to the predictor's error, and an
+    iteration then costs a residual and a solve instead of a Jacobian and a factorization. A
+    chord update that contracts worse than 0.5 is undone and the Jacobian refreshed at the point
+    it started from. ``maxiter`` bounds the factorizations, ``max_evals`` the residual
+    evaluations. Converged when the scaled update (or, from the contraction estimate, the
+    remaining error) is below ``tol`` (``CHORD_MARGIN * tol`` after a chord update) and the
+    residual before the update below 1e-4.
     """
     z, p = z0.copy(), float(param0)
     n = layout.n
+    bordered = None if arclength is None else arclength[0]
     last = np.inf
     rnorm = np.inf
     prev = 0.0
-    for it in range(1, maxiter + 1):
-        res, vals, _ = evaluate(problem, layout, z, p, which)
+    lu, nfact, fresh = None, 0, False
+    rhs = np.zeros(n + 1)
+    for it in range(1, max_evals + 1):
+        fresh = lu is None
+        if fresh and nfact >= maxiter:
+            break
+        bl = system(problem, layout, z, p, which, want_jac=fresh)
+        res = bl.res
         rnorm = float(np.abs(res).max())
         if not np.isfinite(rnorm) or rnorm > 1e3 * max(last, 1e-3):
-            return NewtonResult(z, p, False, 3, "Newton diverged", it, rnorm)
-        if arclength is not None:
-            A = layout.bordered(vals, arclength[0])
-            rhs = -np.r_[res, 0.0]
+            if not fresh:                   # a chord step went wrong: refresh and retry
+                z, p, lu = z_old, p_old, None
+                continue
+            return NewtonResult(z, p, False, 3, "Newton diverged", it, rnorm, nfactor=nfact)
+        if fresh:
+            try:
+                lu = AbdLU(bl, bordered)
+            except RuntimeError as exc:
+                return NewtonResult(z, p, False, 2, f"singular Jacobian ({exc})", it, rnorm,
+                                    nfactor=nfact)
+            nfact += 1
+        if arclength is None:
+            dz = lu.solve(-res)
         else:
-            A = layout.matrix(vals, bordered=False)
-            rhs = -res
-        try:
-            lu = spla.splu(A, permc_spec=PERMC)
-        except RuntimeError as exc:
-            return NewtonResult(z, p, False, 2, f"singular Jacobian ({exc})", it, rnorm)
-        dz = lu.solve(rhs)
-        if not np.all(np.isfinite(dz)):
-            return NewtonResult(z, p, False, 2, "singular Jacobian", it, rnorm)
+            rhs[:n] = -res
+            dz = lu.solve(rhs)
+        step = float(np.abs(dz).max())              # nan or inf if any entry is
+        if not math.isfinite(step):
+            return NewtonResult(z, p, False, 2, "singular Jacobian", it, rnorm, nfactor=nfact)
+        known = prev > 0
+        theta = step / prev if known else 1.0      # contraction estimate
+        if not fresh and theta > 0.5:
+            lu = None                                 # slow chord: refresh at the same point
+            continue
+        z_old, p_old = z, p
         z = z + dz[:n]
         if arclength is not None:
             p += dz[n]
-        step = float(np.abs(dz).max())
-        theta = step / prev if prev > 0 else 1.0      # contraction estimate
         prev, last = step, rnorm
         scale = tol * (1 + np.abs(z).max())
+        if not fresh:
+            scale *= CHORD_MARGIN
         if (step < scale or (theta < 0.1 and step * theta / (1 - theta) < scale)) and rnorm < 1e-4:
-            res = evaluate(problem, layout, z, p, which, want_jac=False)[0]
+            res = system(problem, layout, z, p, which, want_jac=False).res
             rn = float(np.abs(res).max())
-            return NewtonResult(z, p, True, 0, "converged", it, rn, lu)
-    return NewtonResult(z, p, False, 1, "iteration limit reached", maxiter, rnorm, None)
+            return NewtonResult(z, p, True, 0, "converged", it, rn, lu, nfact)
+        if not chord or (known and theta > 0.3):
+            lu = None
+    return NewtonResult(z, p, False, 1, "iteration limit reached", it, rnorm, None, nfact)
 
 
 def tangent(layout, problem, z, p, which, t_prev, lu=None):
     """Unit tangent (n + 1,) of the solution curve at (z, p), oriented along ``t_prev``.
 
     Solves ``[G_z G_p; e_i^T] t = [0; 1]`` (i the pivot component of ``t_prev``) and normalizes in
-    the weighted L2 metric. ``lu``: factors of that matrix from the last Newton iteration of the
-    corrector (the Jacobian one update before convergence, accurate to the update's size),
-    reused instead of a fresh factorization.
+    the weighted L2 metric. ``lu``: factors of that matrix from the corrector, reused instead of
+    a fresh factorization (with chord iterations the Jacobian at the predictor or at the last
+    refresh, so the tangent is accurate to the predictor's error: enough for the next predictor
+    and the sign test of a fold; fold location uses fresh Jacobians).
     """
-    w = np.r_[layout.weights, 1.0]
+    w = layout.weights1
     rhs = np.zeros(layout.n + 1); rhs[-1] = 1.0
     if lu is None:
-        _, vals, _ = evaluate(problem, layout, z, p, which)
-        lu = spla.splu(layout.bordered(vals, pivot_index(layout, t_prev)), permc_spec=PERMC)
+        lu = AbdLU(system(problem, layout, z, p, which), pivot_index(layout, t_prev))
     t = lu.solve(rhs)
     t = t / np.sqrt(t @ (w * t))
     return t if t @ (w * t_prev) >= 0 else -t

@@ -9,6 +9,7 @@ the result (``status``, ``message``, ``success``), never raised.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,7 +63,7 @@ class BvpPath:
     param, U, M, residual, error : ndarray (npoints,)    nodes : ndarray of int
     event : list of str    solutions : list of BvpSolution (all points, if ``keep``)
     success, status, message : overall outcome (status 0 reached ``param_to``, 1 step size
-        underflow, 2 step limit)
+        underflow, 2 step limit, 3 time budget)
     """
 
     which: str
@@ -105,7 +106,7 @@ def initial_layout(problem, nodes=8):
 def _pack(problem, layout, res, which, tol_err, err=None):
     if err is None:
         err = max(e.max() for e in col.interval_errors(problem, layout, res.z, res.param, which))
-    U = col.energy(problem, layout, res.z, res.param, which)
+    U = res.U if np.isfinite(res.U) else col.energy(problem, layout, res.z, res.param, which)
     k3 = layout.split(res.z)[-1][-1, 5]
     M = -2.0 * k3 * problem.L_over_r if problem.model == "quarter" else float("nan")
     return BvpSolution(problem, layout, res.z, res.param, which, U, M, res.residual, float(err),
@@ -116,19 +117,31 @@ def _correct(problem, layout, z, p, which, tol, arclength=None, max_refine=8):
     """Newton + mesh refinement until the collocation error is below tol.
 
     ``arclength`` is ``(t, zpred)`` (both (n + 1,), on ``layout``): the corrector keeps the
-    pivot component of the predictor fixed; both are re-interpolated when the mesh changes. Returns ``(NewtonResult, layout, t, zref, err)``.
+    pivot component of the predictor fixed; both are re-interpolated when the mesh changes, and
+    Newton restarts from the refined solution with that component set to the predictor's.
+    Returns ``(NewtonResult, layout, t, zref, err)``; ``NewtonResult.U`` is the energy.
     """
     t = zr = None
     if arclength is not None:
         t, zr = arclength           # tangent and predictor (n + 1,), on layout
+        z = None
     for _ in range(max_refine + 1):
         if t is not None:
             i = col.pivot_index(layout, t)
-            z, p = zr[:-1].copy(), zr[-1]
+            if z is None:           # the predictor
+                z, p = zr[:-1].copy(), zr[-1]
+            else:                   # after refinement: the interpolated solution, moved onto
+                z = z.copy()        # the local parametrization's hyperplane
+                if i < layout.n:
+                    z[i] = zr[i]
+                else:
+                    p = zr[-1]
         res = col.newton(problem, layout, z, p, which, None if t is None else (i,))
         if not res.success:
             return res, layout, t, zr, np.inf
-        new, znew, changed, errs = col.refine(problem, layout, res.z, res.param, tol, which)
+        errs, res.U = col.diagnose(problem, layout, res.z, res.param, which)
+        new, znew, changed, errs = col.refine(problem, layout, res.z, res.param, tol, which,
+                                              errs=errs)
         if not changed:
             return res, layout, t, zr, max(e.max() for e in errs)
         if t is not None:
@@ -212,8 +225,9 @@ def _locate_fold(tr, layout, z, p, t, ds, ga, gb, iters=30):
         res, lay, _, err = tr.step(layout, z, p, t, s)
         if not res.success:
             break
-        tt = col.tangent(lay, tr.problem, res.z, res.param, tr.which,
-                         _transfer(layout, t, lay), lu=res.lu)
+        # a fresh Jacobian at the point: the corrector's (chord) factorization is that of the
+        # predictor, and the fold is where this tangent's parameter component vanishes
+        tt = col.tangent(lay, tr.problem, res.z, res.param, tr.which, _transfer(layout, t, lay))
         g = tt[-1]
         best = (res, lay, err)
         if abs(g) < 1e-9 or abs(sb - sa) < 1e-10 * max(1.0, ds):
@@ -233,7 +247,7 @@ def _locate_fold(tr, layout, z, p, t, ds, ga, gb, iters=30):
 
 def trace(problem, param_from, param_to, which="kappa", start=None, ds=0.05, ds_min=1e-6,
           ds_max=0.5, dparam_max=0.02, dU_max=0.1, tol=1e-4, max_steps=20000, nodes=8,
-          keep=True, refine_folds=True, coarsen_every=5, max_turn=0.35):
+          keep=True, refine_folds=True, coarsen_every=5, max_turn=0.35, time_budget_s=900.0):
     """Pseudo-arclength continuation of ``problem`` in ``which`` from param_from to param_to.
 
     Parameters
@@ -251,6 +265,7 @@ def trace(problem, param_from, param_to, which="kappa", start=None, ds=0.05, ds_
     tol : collocation error tolerance of the adaptive mesh (relative residual of the cubic
         interpolant; 1e-4 gives U to about 1e-7 relative on the paper's square).
     coarsen_every : remove superfluous nodes every this many accepted steps.
+    max_steps, time_budget_s : budgets of the whole run (status 2 and 3).
 
     Returns
     -------
@@ -270,11 +285,15 @@ def trace(problem, param_from, param_to, which="kappa", start=None, ds=0.05, ds_
     t = _start_tangent(problem, layout, z, p, which, direction)
     rejected = 0
     last_chord = None
+    t_start = time.perf_counter()
     for k in range(max_steps):
+        if time.perf_counter() - t_start > time_budget_s:
+            return _finish(tr, False, 3, f"time budget of {time_budget_s:g} s spent at "
+                           f"param={p:.6g}", k, rejected)
         res, lay, t_use, err = tr.step(layout, z, p, t, ds)
         ok = res.success
         if ok:
-            U_new = col.energy(problem, lay, res.z, res.param, which)
+            U_new = res.U
             dp_ = abs(res.param - p)
             dU = abs(U_new - tr.points[-1].U)
             chord = np.array([(res.param - p) / dparam_max, (U_new - tr.points[-1].U) / dU_max])
@@ -315,9 +334,11 @@ def trace(problem, param_from, param_to, which="kappa", start=None, ds=0.05, ds_
             if changed:
                 t = _transfer(lay, t, layout)
         rate_p, rate_U = dp_ / ds, dU / ds
-        if res.niter <= 3:
+        # corrector effort: one factorization and a few chord updates is an easy step (the
+        # chord iterations replace Newton's second and third iterations)
+        if res.nfactor <= 1 and res.niter <= 4:
             ds = min(ds * 1.5, ds_max)
-        elif res.niter >= 6:
+        elif res.nfactor >= 3 or res.niter >= 8:
             ds *= 0.7
         ds = min(ds, 0.9 * dparam_max / max(rate_p, 1e-300), 0.9 * dU_max / max(rate_U, 1e-300))
     return _finish(tr, False, 2, "step limit reached", max_steps, rejected)
@@ -327,10 +348,11 @@ def _turn(a, b):
     """Angle between two chords (0 when ``a`` is None)."""
     if a is None:
         return 0.0
-    na, nb = np.hypot(*a), np.hypot(*b)
+    (a0, a1), (b0, b1) = (float(v) for v in a), (float(v) for v in b)
+    na, nb = math.hypot(a0, a1), math.hypot(b0, b1)
     if na == 0 or nb == 0:
         return 0.0
-    return float(np.arccos(np.clip(a @ b / (na * nb), -1.0, 1.0)))
+    return math.acos(min(1.0, max(-1.0, (a0 * b0 + a1 * b1) / (na * nb))))
 
 
 def _land(tr, layout, z, p, lay, res, param_to):
