@@ -32,6 +32,7 @@ def _base_summary(scene, ring):
 
 
 COARSEST_NODES_PER_EDGE = 12  # the multilevel start's coarsest mesh (factors of 4 apart)
+COARSE_TOL = 1e-4  # gradient tolerance of the coarse levels
 
 
 def coarse_levels(scene):
@@ -72,6 +73,8 @@ def relax_scene(scene, ring=None, model=None, progress=False):
                                           tol=spec.tol, max_iter=spec.max_iter)
     t0 = time.perf_counter()
     levels = coarse_levels(scene) if spec.multilevel else []
+    # a coarse level only starts the next: its discretisation error (~1e-2) dwarfs a tight tol
+    ctol = max(spec.tol, COARSE_TOL)
     prev = None
     log = []
     for m, mc in levels:
@@ -79,9 +82,9 @@ def relax_scene(scene, ring=None, model=None, progress=False):
         rc = build_ring(sc)
         mod = RodModel(rc)
         if prev is None:
-            r = relax(mod, _relax_start(sc, rc, mod), tol=spec.tol, max_iter=spec.max_iter)
+            r = relax(mod, _relax_start(sc, rc, mod), tol=ctol, max_iter=spec.max_iter)
         else:
-            r = relax(mod, _prolonged(prev, rc), tol=spec.tol, max_iter=spec.max_iter, homotopy=())
+            r = relax(mod, _prolonged(prev, rc), tol=ctol, max_iter=spec.max_iter, homotopy=())
         log.append(_level(m, r))
         if not r.converged:
             break

@@ -13,13 +13,18 @@ def _rodrigues(w0, w1, w2, out):
             out[a, b] = 1.0 if a == b else 0.0
     if th < 1e-300:
         return
-    k0, k1, k2 = w0 / th, w1 / th, w2 / th
+    k = (w0 / th, w1 / th, w2 / th)
     s, c = np.sin(th), 1.0 - np.cos(th)
-    K = np.array([[0.0, -k2, k1], [k2, 0.0, -k0], [-k1, k0, 0.0]])
-    KK = K @ K
+    # exp([w]x) = I + s [k]x + c (k k^T - I)
     for a in range(3):
         for b in range(3):
-            out[a, b] += s * K[a, b] + c * KK[a, b]
+            out[a, b] += c * (k[a] * k[b] - (1.0 if a == b else 0.0))
+    out[0, 1] -= s * k[2]
+    out[1, 0] += s * k[2]
+    out[0, 2] += s * k[1]
+    out[2, 0] -= s * k[1]
+    out[1, 2] -= s * k[0]
+    out[2, 1] += s * k[0]
 
 
 @njit(cache=True)
@@ -39,6 +44,18 @@ def _from_rotation(R):
 
 
 @njit(cache=True)
+def _mm(A, B):
+    """3x3 product (explicit: numba's ``@`` goes through BLAS and costs seconds to compile)."""
+    out = np.zeros((3, 3))
+    for i in range(3):
+        for k in range(3):
+            a = A[i, k]
+            for j in range(3):
+                out[i, j] += a * B[k, j]
+    return out
+
+
+@njit(cache=True)
 def _inv3(A):
     out = np.empty((3, 3))
     det = (A[0, 0] * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1])
@@ -53,23 +70,32 @@ def _inv3(A):
 
 
 @njit(cache=True)
-def _joint_stiffness(Kmat, la, lb, R, h):
+def _joint_stiffness(Kmat, la, lb, R, h, out):
+    """Stiffness of a rigid joint's vertex into ``out`` (``der.model.ring.joint_stiffness``);
+    plain loops throughout (array expressions are slow to compile)."""
     Ki = _inv3(Kmat)
-    Keff = _inv3(0.5 * la * Ki + 0.5 * lb * (R @ Ki @ R.T))
+    RKR = _mm(_mm(R, Ki), R.T.copy())
+    C = np.empty((3, 3))
+    for a in range(3):
+        for b in range(3):
+            C[a, b] = 0.5 * la * Ki[a, b] + 0.5 * lb * RKR[a, b]
+    Keff = _inv3(C)
     J = np.empty((3, 3))
     E = np.empty((3, 3))
     for k in range(3):
         w = np.zeros(3)
         w[k] = h
         _rodrigues(w[0], w[1], w[2], E)
-        rp = _from_rotation(E @ R)
+        rp = _from_rotation(_mm(E, R))
         _rodrigues(-w[0], -w[1], -w[2], E)
-        rm = _from_rotation(E @ R)
+        rm = _from_rotation(_mm(E, R))
         for a in range(3):
             J[a, k] = (rp[a] - rm[a]) / (2 * h)
     Ji = _inv3(J)
-    S = Ji.T @ Keff @ Ji
-    return 0.5 * (S + S.T)
+    S = _mm(_mm(Ji.T.copy(), Keff), Ji)
+    for a in range(3):
+        for b in range(3):
+            out[a, b] = 0.5 * (S[a, b] + S[b, a])
 
 
 @njit(cache=True)
@@ -87,12 +113,14 @@ def rest_state(lbar, vlen, k1, k2, joint_of, joint_rot, Kmat, h):
     for i in range(n):
         e = (i - 1) % n
         if joint_of[i] >= 0:
-            R = half[e] @ joint_rot[joint_of[i]] @ half[i]
+            R = _mm(_mm(half[e], joint_rot[joint_of[i]]), half[i])
         else:
-            R = half[e] @ half[i]
+            R = _mm(half[e], half[i])
         kbar[i, 0], kbar[i, 1], mbar[i] = _from_rotation(R)
         if joint_of[i] >= 0:
-            S[i] = _joint_stiffness(Kmat, lbar[e], lbar[i], R, h)
+            _joint_stiffness(Kmat, lbar[e], lbar[i], R, h, S[i])
         else:
-            S[i] = Kmat / vlen[i]
+            for a in range(3):
+                for b in range(3):
+                    S[i, a, b] = Kmat[a, b] / vlen[i]
     return kbar, mbar, S
