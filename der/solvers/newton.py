@@ -54,11 +54,10 @@ def cholesky(m):
     return c if info == 0 else None
 
 
-def factor(ab, tau_rel=0.0, shift_floor=0.0, max_tries=60, metric=None, grow=10.0, jump=0.0):
+def factor(ab, tau_rel=0.0, shift_floor=0.0, max_tries=60, metric=None):
     """Cholesky of ``ab + tau W + shift_floor D`` (banded; ``D = diag |H|``; ``W`` the diagonal
-    ``metric`` in banded order, default ``D``), raising ``tau`` from ``tau_rel`` by ``grow``
-    (after a first failure, to at least ``jump``) until the factorisation succeeds.
-    Returns (factor, tau, failures)."""
+    ``metric`` in banded order, default ``D``), raising ``tau`` from ``tau_rel`` tenfold until
+    the factorisation succeeds. Returns (factor, tau, failures)."""
     d = np.abs(ab[-1])
     d = np.maximum(d, 1e-12 * d.max())
     w = d if metric is None else metric
@@ -69,7 +68,7 @@ def factor(ab, tau_rel=0.0, shift_floor=0.0, max_tries=60, metric=None, grow=10.
         c = cholesky(m)
         if c is not None:
             return c, tau, k
-        tau = max(1e-8 if tau == 0.0 else tau * grow, jump)
+        tau = 1e-8 if tau == 0.0 else tau * 10.0
     raise LinAlgError("no positive definite shift found")
 
 
