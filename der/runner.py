@@ -173,6 +173,7 @@ def run_scene(scene, out_dir) -> int:
                     "index_is_lower_bound": st.index_is_lower_bound,
                     "lowest_eigenvalues": st.eigenvalues.tolist(),
                     "rigid_mode_eigenvalues": st.rigid_eigenvalues.tolist(),
+                    "rigid_mode_coupling": st.rigid_coupling,
                     "eigenvalue_units": "Hessian of U L/(G J) in (x/L, theta), metric-free",
                 })
                 if scene.stability.export_mode:

@@ -52,8 +52,30 @@ def test_stable_state_has_index_zero_and_six_rigid_modes(build):
     assert st.stable and st.index == 0 and not st.index_is_lower_bound
     assert len(st.rigid_eigenvalues) == 6
     assert np.abs(st.rigid_eigenvalues).max() < 1e-6 * st.eigenvalues[0]
-    assert np.all(st.rigid_weight > 1 - 1e-8)
+    assert st.rigid_coupling < 1e-6 * st.eigenvalues[0]
     assert np.all(st.eigenvalues > 0) and np.all(np.diff(st.eigenvalues) >= 0)
+
+
+def test_eigenvalues_are_those_of_the_hessian_off_the_rigid_modes(build):
+    """The shift-invert iteration on the complement of the rigid modes gives the lowest
+    eigenvalues of the Hessian restricted to that complement (dense reference), at an unstable
+    equilibrium (the planar in-plane square at 0.5, index 1), with or without a shift hint, and
+    with a shift hint far off. Measured: they agree to 4.3e-9; the dense reference itself is only
+    good to about eps max|H| = 1.6e-8 (the stretching entries are 7e7)."""
+    _, ring, model = build("square-inplane", "curvature.in_plane=0.5", "mesh.nodes_per_edge=25")
+    r = relax(model, flat_state(ring), escape_saddles=False)
+    assert r.converged, r.message
+    _, _, hv, hs = model.local_hessians(r.state)
+    H = model.csr(hv, hs).toarray()
+    Q = model.rigid_modes(r.state)
+    Z = np.linalg.svd(np.eye(H.shape[0]) - Q @ Q.T)[0][:, :H.shape[0] - 6]
+    ref = np.linalg.eigvalsh(Z.T @ H @ Z)[:4]
+    assert ref[0] < -1e-2 < 0 < ref[1]
+    for hint in (None, ref[0], 0.2 * ref[0], 10 * ref[0]):
+        st = stability(model, r.state, 4, shift_hint=hint)
+        assert st.index == 1 and not st.stable
+        assert np.abs(st.eigenvalues - ref).max() < 1e-7, (hint, st.eigenvalues - ref)
+    assert np.abs(st.rigid_eigenvalues).max() < 1e-6 and st.rigid_coupling < 1e-6
 
 
 # ------------------------------------------------------------------ Michell's twisted ring

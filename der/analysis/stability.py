@@ -2,16 +2,17 @@
 
 The Hessian is of ``U L / (G J)`` with respect to the dofs ``(x / L, theta)``; eigenvalues are
 reported in those dimensionless units. How the six rigid-body modes of a free ring are removed:
-the lowest ``k + 6`` eigenpairs are computed (sparse shift-invert, ``scipy.sparse.linalg.eigsh``,
-with the shift ``sigma`` placed below the lowest eigenvalue, which a successful banded Cholesky
-factorisation of ``H - sigma I`` proves, and that factorisation used for the inverse), each
-eigenvector's weight in the rigid-motion subspace (translations, and rotations ``dx = w x x``,
-``dtheta = w . t``) is measured, and the six eigenvectors with the largest weights are set aside
-(their eigenvalues are reported as ``rigid_eigenvalues``; at an equilibrium they are zero to
-round-off). ``index`` counts the remaining eigenvalues below ``-neg_tol``. ``stable`` also requires
-the state to be an equilibrium (``equilibrium``: the gradient, rigid modes and constraint forces
-projected out, below 1e-4 or the round-off floor): away from one the rotations are not zero
-modes, and setting them aside would hide real negative curvature.
+the lowest ``k`` eigenpairs of the Hessian on the orthogonal complement of the rigid-motion
+subspace ``Q`` (translations, and rotations ``dx = w x x``, ``dtheta = w . t``) are computed by
+sparse shift-invert (``scipy.sparse.linalg.eigsh`` on ``P (H - sigma I)^-1 P``, ``P = I - Q Q^T``,
+a numba banded solve), with the shift ``sigma`` placed below the lowest eigenvalue, which a
+successful banded Cholesky factorisation of ``H - sigma I`` proves. At an equilibrium ``H Q = 0``,
+so these are exactly the physical eigenvalues; the Hessian on ``Q`` is reported as
+``rigid_eigenvalues`` and ``max |H Q|`` as ``rigid_coupling`` (both zero to round-off there).
+``index`` counts the eigenvalues below ``-neg_tol``. ``stable`` also requires the state to be an
+equilibrium (``equilibrium``: the gradient, rigid modes and constraint forces projected out, below
+1e-4 or the round-off floor): away from one the rotations are not zero modes, and projecting them
+out would hide real negative curvature.
 """
 from __future__ import annotations
 
@@ -25,8 +26,8 @@ class StabilityResult:
     stable: bool
     index: int                     # number of negative eigenvalues (rigid modes removed)
     eigenvalues: np.ndarray        # lowest physical eigenvalues, ascending
-    rigid_eigenvalues: np.ndarray  # the six set aside
-    rigid_weight: np.ndarray       # weight in the rigid subspace of each set-aside mode
+    rigid_eigenvalues: np.ndarray  # of the Hessian on the rigid subspace (0 at an equilibrium)
+    rigid_coupling: float          # max |H q| over the rigid modes q (0 at an equilibrium)
     modes: np.ndarray | None       # (4N, k) eigenvectors of ``eigenvalues``
     index_is_lower_bound: bool     # every computed physical eigenvalue was negative
     grad_norm: float = 0.0         # max |gradient| with rigid modes projected out
@@ -34,7 +35,8 @@ class StabilityResult:
 
 
 def stability(model, state, n_eigs=8, want_vectors=False, neg_tol=1e-7, constraints=None,
-              n_rigid=6, equilibrium_known=False) -> StabilityResult:
+              n_rigid=6, equilibrium_known=False, shift_hint=None, start=None,
+              ncv=None) -> StabilityResult:
     """Lowest eigenvalues of the Hessian at ``state``. With ``constraints`` (a list of local
     rows ``(dof indices, coefficients, ...)``, e.g. bending loads), the Hessian restricted to
     their null space is approximated by adding ``sigma r r^T`` for each row with sigma 1e4 times
@@ -45,7 +47,7 @@ def stability(model, state, n_eigs=8, want_vectors=False, neg_tol=1e-7, constrai
 
     with single_thread():
         return _stability(model, state, n_eigs, want_vectors, neg_tol, constraints, n_rigid,
-                          equilibrium_known)
+                          equilibrium_known, shift_hint, start, ncv)
 
 
 def _penalty(model, constraints, sigma):
@@ -76,9 +78,9 @@ def _add_banded(model, ab, P):
 
 
 def _stability(model, state, n_eigs, want_vectors, neg_tol, constraints=None, n_rigid=6,
-               equilibrium_known=False):
-    from scipy.linalg import LinAlgError, cho_solve_banded, cholesky_banded
-    from scipy.sparse.linalg import LinearOperator, eigsh
+               equilibrium_known=False, shift_hint=None, start=None, ncv=None):
+    from scipy.linalg import LinAlgError, cholesky_banded
+    from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigsh
 
     from der.kernels.banded import matvec
 
@@ -95,9 +97,8 @@ def _stability(model, state, n_eigs, want_vectors, neg_tol, constraints=None, n_
         r[pos] = np.ravel(v)
         return matvec(ab, r)[pos]
 
-    H = LinearOperator((nd, nd), matvec=hmv, dtype=float)
-    k = min(n_eigs + n_rigid, nd - 2)
-    # a shift below every eigenvalue, proven by a successful Cholesky of H - sigma I
+    Q = np.ascontiguousarray(model.rigid_modes(state)[:, :n_rigid])
+    k = min(n_eigs, nd - n_rigid - 2)
     scale = max(1.0, float(np.abs(ab[-1]).max()) * 1e-9)
 
     def chol(sig):
@@ -108,7 +109,12 @@ def _stability(model, state, n_eigs, want_vectors, neg_tol, constraints=None, n_
         except LinAlgError:
             return None
 
+    # a shift below every eigenvalue, proven by a successful Cholesky of H - sigma I; the rigid
+    # modes' zeros put it below 0. ``shift_hint`` (the lowest eigenvalue of a nearby state, e.g.
+    # the previous path point) starts the search close below the lowest eigenvalue.
     sigma = -1e-3 * scale
+    if shift_hint is not None and shift_hint < 0:
+        sigma = min(sigma, shift_hint - 0.1 * abs(shift_hint))
     c = chol(sigma)
     if c is None:
         # geometric search down, then bisection back up between the last failure and the first
@@ -116,63 +122,70 @@ def _stability(model, state, n_eigs, want_vectors, neg_tol, constraints=None, n_
         # it leaves the wanted eigenvalues poorly separated and ARPACK slow)
         fail = sigma
         for _ in range(40):
-            sigma = 10 * sigma
+            sigma = (2 if shift_hint is not None else 10) * sigma
             c = chol(sigma)
             if c is not None:
                 break
             fail = sigma
         for _ in range(12):
+            if fail - sigma < 0.1 * abs(sigma):
+                break
             mid = 0.5 * (sigma + fail)
             cm = chol(mid)
             if cm is None:
                 fail = mid
             else:
                 sigma, c = mid, cm
-            if fail - sigma < 0.1 * abs(sigma):
-                break
-        sigma -= 1e-3 * abs(sigma)
-        c = chol(sigma)
+        if c is None:
+            raise FloatingPointError("no shift below the spectrum: the Hessian is not finite")
+
+    # shift-invert on the complement of the rigid modes: P (H - sigma I)^-1 P, P = I - Q Q^T.
+    # At an equilibrium H Q = 0, so H maps that complement into itself and the eigenvalues found
+    # are exactly the physical ones; the rigid modes are the zeros of the operator, never wanted.
+    from scipy.linalg.lapack import dpbtrs
+
+    Qt = np.ascontiguousarray(Q.T)
 
     def op(v):
-        r = np.empty_like(v)
-        r[pos] = v
-        return cho_solve_banded((c, False), r, check_finite=False)[pos]
+        v = np.ravel(v)
+        r = np.empty(nd)
+        r[pos] = v - Q @ (Qt @ v)
+        y = dpbtrs(c, r, lower=0, overwrite_b=1)[0][pos]
+        return y - Q @ (Qt @ y)
 
-
-    from scipy.sparse.linalg import ArpackNoConvergence
-
-    # a fixed start vector makes the result reproducible (ARPACK would start at random)
-    v0 = np.cos(np.arange(nd) * 0.7) + 0.5
     OP = LinearOperator((nd, nd), matvec=op, dtype=float)
+    H = LinearOperator((nd, nd), matvec=hmv, dtype=float)
+    # a fixed start vector makes the result reproducible (ARPACK would start at random)
+    v0 = op(np.cos(np.arange(nd) * 0.7) + 0.5 if start is None else start)
     try:
-        w, V = eigsh(H, k=k, sigma=sigma, which="LM", OPinv=OP, v0=v0)
+        w, V = eigsh(H, k=k, sigma=sigma, which="LM", OPinv=OP, v0=v0, ncv=ncv)
     except ArpackNoConvergence:
         try:
             w, V = eigsh(H, k=k, sigma=sigma, which="LM", OPinv=OP, v0=v0, maxiter=50 * nd,
-                         ncv=min(nd - 1, max(4 * k, 40)))
+                         ncv=min(nd - n_rigid - 1, max(4 * k, 40)))
         except ArpackNoConvergence:
             if nd > 6000:
                 raise
             from scipy.linalg import eigh  # dense fallback: exact, O(nd^3), rare
 
-            w, V = eigh(hmv_dense(hmv, nd), subset_by_index=(0, k - 1))
+            Hd = hmv_dense(hmv, nd)
+            Hd = Hd + (abs(sigma) + np.abs(Hd).sum(1).max()) * (Q @ Q.T)  # rigid modes on top
+            w, V = eigh(Hd, subset_by_index=(0, k - 1))
     # a fixed sign for every mode: its largest component positive
     big = np.argmax(np.abs(V), axis=0)
     V = V * np.sign(V[big, np.arange(V.shape[1])])
     order = np.argsort(w)
-    w, V = w[order], V[:, order]
-    Q = model.rigid_modes(state)[:, :n_rigid]
-    weight = np.sum((Q.T @ V) ** 2, axis=0)
-    rigid = np.sort(np.argsort(weight)[-n_rigid:])
-    phys = np.setdiff1d(np.arange(k), rigid)
-    lam = w[phys]
+    lam, V = w[order], V[:, order]
+    HQ = np.column_stack([hmv(q) for q in Q.T])
+    rigid = np.linalg.eigvalsh(Q.T @ HQ)
+    coupling = float(np.abs(HQ).max()) if n_rigid else 0.0
     index = int(np.sum(lam < -neg_tol))
+    common = dict(index=index, eigenvalues=lam[:n_eigs], rigid_eigenvalues=rigid,
+                  rigid_coupling=coupling, modes=V[:, :n_eigs] if want_vectors else None,
+                  index_is_lower_bound=bool(len(lam) and lam[-1] < -neg_tol))
     if equilibrium_known:
-        return StabilityResult(stable=index == 0, index=index, eigenvalues=lam[:n_eigs],
-                               rigid_eigenvalues=w[rigid], rigid_weight=weight[rigid],
-                               modes=V[:, phys][:, :n_eigs] if want_vectors else None,
-                               index_is_lower_bound=bool(len(lam) and lam[-1] < -neg_tol),
-                               grad_norm=float("nan"), equilibrium=True)
+        return StabilityResult(stable=index == 0, grad_norm=float("nan"), equilibrium=True,
+                               **common)
     # away from an equilibrium rotations are not zero modes and the verdict means nothing
     g = model.energy_grad(state)[1]
     if constraints:
@@ -180,12 +193,7 @@ def _stability(model, state, n_eigs, want_vectors, neg_tol, constraints=None, n_
         for r_, (idx, val, *_) in enumerate(constraints):
             C[r_, idx] += val
         g = g - C.T @ np.linalg.lstsq(C.T, g, rcond=None)[0]
-    Qa = model.rigid_modes(state)[:, :n_rigid]
-    g = g - Qa @ (Qa.T @ g)
+    g = g - Q @ (Q.T @ g)
     gn = float(np.abs(g).max())
     eq = gn < max(1e-4, 1e3 * 8 * np.finfo(float).eps * float(np.abs(ab[-1]).max()))
-    return StabilityResult(stable=(index == 0) and eq, index=index, eigenvalues=lam[:n_eigs],
-                           rigid_eigenvalues=w[rigid], rigid_weight=weight[rigid],
-                           modes=V[:, phys][:, :n_eigs] if want_vectors else None,
-                           index_is_lower_bound=bool(len(lam) and lam[-1] < -neg_tol),
-                           grad_norm=gn, equilibrium=eq)
+    return StabilityResult(stable=(index == 0) and eq, grad_norm=gn, equilibrium=eq, **common)

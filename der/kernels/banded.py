@@ -63,3 +63,51 @@ def matvec_general(ab, kl, ku, x):
         for i in range(max(0, j - ku), min(n, j + kl + 1)):
             y[i] += ab[off + i - j, j] * xj
     return y
+
+
+@njit(cache=True, fastmath=True)
+def cho_solve(c, b):
+    """Solve ``A x = b`` in place (``b`` becomes ``x``) from the upper Cholesky factor ``c`` of
+    ``A = U^T U`` in the storage of :func:`matvec` (what ``dpbtrf``/``cholesky_banded`` return)."""
+    w, n = c.shape
+    bw = w - 1
+    for j in range(n):  # U^T y = b
+        s = b[j]
+        for i in range(max(0, j - bw), j):
+            s -= c[bw + i - j, j] * b[i]
+        b[j] = s / c[bw, j]
+    for i in range(n - 1, -1, -1):  # U x = y
+        s = b[i]
+        for j in range(i + 1, min(n, i + bw + 1)):
+            s -= c[bw + i - j, j] * b[j]
+        b[i] = s / c[bw, i]
+
+
+@njit(cache=True, fastmath=True)
+def _project_out(Q, v):
+    """``v - Q Q^T v`` in place (``Q`` with orthonormal columns)."""
+    for a in range(Q.shape[1]):
+        d = 0.0
+        for i in range(len(v)):
+            d += Q[i, a] * v[i]
+        for i in range(len(v)):
+            v[i] -= d * Q[i, a]
+
+
+@njit(cache=True, fastmath=True)
+def projected_solve(c, pos, Q, v):
+    """``P A^-1 P v`` with ``P = I - Q Q^T``: ``A`` factored as in :func:`cho_solve` in the
+    permuted order ``pos`` (natural dof index -> banded position), ``v`` and the result in the
+    natural order. The shift-invert operator of the stability analysis, rigid modes ``Q``
+    projected out."""
+    n = len(v)
+    w = v.copy()
+    _project_out(Q, w)
+    r = np.empty(n)
+    for i in range(n):
+        r[pos[i]] = w[i]
+    cho_solve(c, r)
+    for i in range(n):
+        w[i] = r[pos[i]]
+    _project_out(Q, w)
+    return w

@@ -296,6 +296,7 @@ class Continuation:
         self.newton_total = 0
         self._bs_key = None
         self._glam = None
+        self._last_factored = None  # (state, lam, _factored's result)
 
     # ------------------------------------------------------------------ building blocks
     def _factored(self, state, lam):
@@ -303,6 +304,9 @@ class Continuation:
         (E, g, hv, hs, BorderedSolver, factorisation succeeded)."""
         p = self.p
         p.set(lam)
+        last = self._last_factored
+        if last is not None and last[0] is state and last[1] == lam:
+            return last[2]  # the corrector's last iterate: the tangent and det K reuse its LU
         E, g, hv, hs = p.model.local_hessians(state)
         rows = p.constraints(state, lam)
         key = tuple((len(r[0]), int(r[0][0]), r[4]) for r in rows)
@@ -311,7 +315,10 @@ class Continuation:
             self._bs_key = key
         bs = self._bs
         bs.rows = rows
-        return E, g, hv, hs, bs, bs.factor(hv, hs)
+        out = (E, g, hv, hs, bs, bs.factor(hv, hs))
+        # one entry: the next factorisation overwrites the shared solver's LU
+        self._last_factored = (state, lam, out)
+        return out
 
     def _system(self, state, lam, glam=None):
         """Everything one Newton iteration needs. ``glam`` (dg/dlam) may be passed in: within
@@ -395,10 +402,12 @@ class Continuation:
         of the last solve) is below ``tol`` (or the round-off floor), the constraints hold to
         1e-10 and the last Newton step was below 1e-5 (Newton converges quadratically, so the
         state is then about 1e-10 from the solution), or when the last step was below 1e-8 (at
-        round-off level) with the residual within 100 times that bound. Steps move edges by rotation
-        (:meth:`RodState.retracted`)."""
+        round-off level) with the residual within 100 times that bound. Steps move edges by
+        rotation (:meth:`RodState.retracted`). The factorisation made at the converged state
+        stays cached for the tangent and ``det K`` there."""
         mu = None
         glam = None
+        C = None
         last_step = np.inf
         for it in range(1, self.max_newton + 1):
             E, g, bs, ok, b, crhs, floor = self._system(state, lam, glam)
@@ -414,7 +423,8 @@ class Continuation:
                 dd = tlam
                 r_arc = -(self.w * tq @ (state.q - q0) + tlam * (lam - l0))
             if mu is not None and it > 1:
-                C = self.p.dense_rows(bs.rows)
+                if C is None:
+                    C = self.p.dense_rows(bs.rows)  # the rows' coefficients do not change
                 res = np.abs(g + C.T @ mu).max()
                 held = np.abs(crhs).max() < 1e-10 and abs(r_arc) < 1e-10
                 if held and ((res < max(self.tol, floor) and last_step < 1e-5)
@@ -502,6 +512,8 @@ class Continuation:
         status, msg = "completed", f"reached {p.param} = {stop}"
         sgn = 1.0 if stop >= lam0 else -1.0
         base = None  # the point the next step leaves from, when it is not pts[-1]
+        curv = None  # d(tangent)/ds of the last step: the predictor's second-order term
+        ev = []
         while True:
             if len(pts) >= max_points:
                 status, msg = "max_points", f"{max_points} points"
@@ -509,16 +521,25 @@ class Continuation:
             if time.perf_counter() - t_start > time_budget_s:
                 status, msg = "time_budget", f"time budget {time_budget_s} s spent"
                 break
+            if base is not None:
+                curv = None  # the step leaves along a new branch: no curvature known
             prev, base = (base if base is not None else pts[-1]), None
             res = None
             while ds >= ds_min:
                 qp = prev.state.q
-                pred = prev.state.retracted(ds * tq)
                 lp = prev.lam + ds * tl
-                res = self.correct(pred, lp, tq, tl, anchor=(qp + ds * tq, lp))
+                if curv is None:
+                    pred = prev.state.retracted(ds * tq)
+                    lc = lp
+                else:
+                    # second order: the path's curvature from the last two tangents, a Taylor
+                    # step in the dofs (the retraction's own second-order term would add to it)
+                    pred = prev.state.moved(ds * tq + (0.5 * ds * ds) * curv[0])
+                    lc = lp + 0.5 * ds * ds * curv[1]
+                res = self.correct(pred, lc, tq, tl, anchor=(qp + ds * tq, lp))
                 if res is not None:
                     dq = res[0].q - pred.q
-                    drift = math.sqrt(self.w * dq @ dq + (res[1] - lp) ** 2)
+                    drift = math.sqrt(self.w * dq @ dq + (res[1] - lc) ** 2)
                     nt = self.tangent(res[0], res[1], (tq, tl))
                     # orient the new tangent by the secant from the last point, and refuse a
                     # step whose secant turns back against the previous tangent
@@ -528,7 +549,12 @@ class Continuation:
                     forward = self.w * tq @ sq + tl * sl > 0
                     cosang = self.w * nt[0] @ tq + nt[1] * tl
                     if forward and cosang > self.min_cos and drift < self.max_drift * ds:
-                        break
+                        if (res[1] - stop) * sgn < 0:
+                            break
+                        # passed the end: land on it exactly (or retry with a shorter step)
+                        landed = self.correct(res[0], res[1], *nt, fixed_lam=stop)
+                        if landed is not None:
+                            break
                 res = None
                 ds *= 0.5
             if res is None:
@@ -537,11 +563,9 @@ class Continuation:
                 break
             s_new, l_new, it = res
             ntq, ntl = nt
-            if (l_new - stop) * sgn >= 0:  # passed the end: land on it exactly
-                r2 = self.correct(s_new, l_new, ntq, ntl, fixed_lam=stop)
-                if r2 is not None:
-                    pts.append(self.point(r2[0], stop, ntq, ntl, r2[2], branch))
-                    pts[-1].event = "end"
+            if (l_new - stop) * sgn >= 0:
+                pts.append(self.point(landed[0], stop, ntq, ntl, landed[2], branch))
+                pts[-1].event = "end"
                 break
             pt = self.point(s_new, l_new, ntq, ntl, it, branch)
             if home is not None and self._returned(home, pt, pts):
@@ -565,6 +589,9 @@ class Continuation:
                         progress(turn)
                     continue
             pts.append(pt)
+            curv = ((ntq - tq) / ds, (ntl - tl) / ds)
+            if ev:
+                curv = None  # the step was split by its events
             tq, tl = ntq, ntl
             ds = min(ds_max, ds * (1.6 if it <= 3 else (1.0 if it <= 6 else 0.6)))
             if progress is not None:
@@ -590,9 +617,11 @@ class Continuation:
                    for q in pts[:-20])
 
     # ------------------------------------------------------------------ events
-    def _events(self, a, b, tq, tl, ds, depth=0):
+    def _events(self, a, b, tq, tl, ds, depth=0, b_on_plane=True):
         """The events between the path points ``a`` and ``b`` (``b`` at arclength ``ds`` from
-        ``a`` along (tq, tl)), refined and in path order.
+        ``a`` along (tq, tl)), refined and in path order. ``b_on_plane``: ``b`` solves the
+        arclength equation of (a, tq, tl, ds) itself, so the refinement starts from it instead of
+        solving for it again.
 
         - ``t_lam`` changes sign and so does ``det K``: a **fold**;
         - ``t_lam`` changes sign and ``det K`` does not: a **turning branch point** (the index
@@ -617,10 +646,12 @@ class Continuation:
                 dq = b.state.q - m.state.q
                 ds2 = math.sqrt(self.w * dq @ dq + (b.lam - m.lam) ** 2)
                 return (self._events(a, m, tq, tl, 0.5 * ds, depth + 1)
-                        + self._events(m, b, m.tangent, m.t_lam, ds2, depth + 1))
+                        + self._events(m, b, m.tangent, m.t_lam, ds2, depth + 1,
+                                       b_on_plane=False))
         out = []
         if fold:
-            r = self._refine(a, tq, tl, ds, lambda pt: pt.t_lam, "fold")
+            r = self._refine(a, tq, tl, ds, lambda pt: pt.t_lam, "fold",
+                             b=b if b_on_plane else None)
             if r is not None:
                 if not parity:
                     # the index parity is unchanged (an index that differs by one here is one
@@ -633,7 +664,7 @@ class Continuation:
                 def eig_k(pt, k=k):
                     e = pt.eigs
                     return float(e[k]) if e is not None and len(e) > k else None
-                r = self._refine(a, tq, tl, ds, eig_k, "branch")
+                r = self._refine(a, tq, tl, ds, eig_k, "branch", b=b if b_on_plane else None)
                 if r is not None:
                     out.append(r)
         out.sort(key=lambda r: r[0])
@@ -649,12 +680,15 @@ class Continuation:
         ntq, ntl = self.tangent(res[0], res[1], (tq, tl))
         return self.point(res[0], res[1], ntq, ntl, res[2], a.branch)
 
-    def _refine(self, a, tq, tl, ds, f, kind, iters=12, xtol=1e-7):
+    def _refine(self, a, tq, tl, ds, f, kind, iters=12, xtol=1e-5, b=None):
         """Locate a zero of the monitor ``f`` between point ``a`` (arclength 0) and ``ds`` along
         the tangent (tq, tl): ``t_lam`` for a fold, an eigenvalue for a branch point. Regula
         falsi with the Illinois modification, each trial point a corrector solve; stability is
-        computed only where the monitor needs it and at the refined point. Returns (arclength,
-        point) or None."""
+        computed only where the monitor needs it and at the refined point. Stops when the
+        bracket is narrower than ``xtol`` (arclength) or a trial's monitor value, over the
+        bracket's secant slope, puts it within ``xtol`` of the zero (the monitor is known only
+        to the corrector's accuracy, ~1e-7, and iterating on below that buys nothing). Returns
+        (arclength, point) or None."""
         stab = self.stability_fn
 
         def at(sig):
@@ -674,11 +708,14 @@ class Continuation:
 
         lo, hi = 0.0, ds
         flo = f(a)
-        ptb, fhi = at(hi)
+        # the far end: the path point ``b`` when it is on this arclength plane (a copy, so that
+        # the event never relabels the path point itself)
+        ptb, fhi = (at(hi) if b is None else (dataclasses.replace(b), f(b)))
         if ptb is None or flo is None or fhi is None or flo * fhi > 0:
             return None
         # the bracket's ends, with the monitor's own values (the Illinois step scales flo, fhi)
         ends = {"hi": (hi, ptb, abs(fhi)), "lo": None}
+        raw = {"lo": flo, "hi": fhi}  # the monitor's values at the bracket's ends
         side, failed = 0, 0
         for _ in range(iters):
             mid = (lo * fhi - hi * flo) / (fhi - flo)
@@ -698,16 +735,19 @@ class Continuation:
             if fm * flo > 0:
                 lo, flo = mid, fm
                 ends["lo"] = (mid, pt, abs(fm))
+                raw["lo"] = fm
                 if side == -1:
                     fhi *= 0.5
                 side = -1
             else:
                 hi, fhi = mid, fm
                 ends["hi"] = (mid, pt, abs(fm))
+                raw["hi"] = fm
                 if side == 1:
                     flo *= 0.5
                 side = 1
-            if hi - lo < xtol:
+            slope = abs(raw["hi"] - raw["lo"]) / (hi - lo)
+            if hi - lo < xtol or abs(fm) <= xtol * slope:
                 break
         # the end of the bracket nearer the zero (never ``a`` itself, which is on the path)
         best_sig, best, _ = min((e for e in ends.values() if e is not None), key=lambda e: e[2])

@@ -20,12 +20,24 @@ CURVATURE_PARAMS = ("curvature.out_of_plane", "curvature.in_plane")
 
 
 def _stability_fn(model, n_eigs, constraints_of=None, n_rigid=6):
+    """Stability of path points: each call starts its shift search at the lowest eigenvalue of
+    the call before (the path's eigenvalues move little from point to point)."""
     from der.analysis.stability import stability
+
+    last = [None]
 
     def fn(state, lam):
         cons = constraints_of(state, lam) if constraints_of else None
-        return stability(model, state, n_eigs, constraints=cons, n_rigid=n_rigid,
-                         equilibrium_known=True)  # path points are converged equilibria
+        k = n_eigs
+        while True:
+            st = stability(model, state, k, constraints=cons, n_rigid=n_rigid,
+                           equilibrium_known=True,  # path points are converged equilibria
+                           shift_hint=last[0])
+            if not st.index_is_lower_bound or k >= 64:
+                break
+            k *= 2  # every eigenvalue found is negative: more, for the whole index
+        last[0] = float(st.eigenvalues[0]) if len(st.eigenvalues) else None
+        return st
     return fn
 
 
