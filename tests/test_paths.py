@@ -265,6 +265,28 @@ def test_failed_corrector_stops_with_status_and_keeps_the_start(build):
     assert len(res.points) == 1 and res.points[0].lam == 0.0
 
 
+def test_a_failed_landing_on_the_end_is_retried_with_a_shorter_step(build, monkeypatch):
+    """The last step passes the range's end and the corrector is asked to land on it exactly.
+    When that fails (made to here unless the step ended within 1e-3 of the end), the step is
+    retried shorter: the path still ends exactly at the end, never short of it as 'completed'."""
+    scene, ring, model = build("square-I", "mesh.nodes_per_edge=12")
+    cont = Continuation(Problem(ring, model, "curvature.out_of_plane", (0.0, 0.0)))
+    real = Continuation.correct
+    refused = []
+
+    def picky(self, state, lam, tq, tlam, anchor=None, fixed_lam=None):
+        if fixed_lam is not None and abs(lam - fixed_lam) > 1e-3:
+            refused.append(lam)
+            return None
+        return real(self, state, lam, tq, tlam, anchor, fixed_lam)
+    monkeypatch.setattr(Continuation, "correct", picky)
+    res = cont.run(flat_state(ring), 0.0, 0.3, ds=0.01, ds_max=0.05, detect=False)
+    assert refused, "the test did not exercise a failed landing"
+    assert res.completed, res.message
+    assert res.points[-1].lam == 0.3 and res.points[-1].event == "end"
+    assert all(p.lam < 0.3 for p in res.points[:-1])
+
+
 def test_point_limit_stops_run_path_and_writes_what_it_has(tmp_path):
     scene = der.load_scene(SCENES / "square-I.toml",
                            ["mesh.nodes_per_edge=12", "path.max_points=5", *QUIET])
