@@ -1,14 +1,19 @@
 """Benchmark: whole equilibrium paths, warm (numba compiled first).
 
-    python benchmarks/bench_paths.py [--nodes 50]
+    python benchmarks/bench_paths.py [--nodes 50] [--repeat 5]
 
-Prints, for each case, the number of path points, Newton iterations, wall time and time per
-point: the natural-curvature path 0 to 2 with stability at every point (square-I with rigid
-joints, and the reference ring with rounded corners), and the bending path 0 to 2 pi of square-I
-at kappa_n L/2pi = 0.5. Targets (issue 5): under 2 s for each at 50 nodes per edge.
+Prints, for each case, the number of path points, Newton iterations, wall time (best and median
+of ``--repeat`` runs in this process) and time per point: the natural-curvature path 0 to 2 with
+stability at every point (square-I with rigid joints, and the reference ring with rounded
+corners), and the bending path 0 to 2 pi of square-I at kappa_n L/2pi = 0.5. Targets (issue 5):
+under 2 s for each at 50 nodes per edge. Then a cProfile of one square-I path (top functions by
+own time) unless ``--no-profile``.
 """
 import argparse
+import cProfile
 import pathlib
+import pstats
+import statistics
 import time
 
 from der.model.ring import build_ring
@@ -19,39 +24,65 @@ from der.solvers.paths import trace_bending_path, trace_parameter_path
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--nodes", type=int, default=50)
-    a = ap.parse_args()
-    n = a.nodes
-    warm = load_scene(ROOT / "scenes/square-I.toml", ["mesh.nodes_per_edge=8"])
-    ring = build_ring(warm)
-    trace_parameter_path(warm, ring, RodModel(ring), "curvature.out_of_plane", 0.0, 0.2,
-                         switch=False)
-    rows = []
-    for name, sets in (("square-I (rigid)", [f"mesh.nodes_per_edge={n}"]),
-                       ("square-I-reference (rounded)",
-                        [f"mesh.nodes_per_edge={n}", f"mesh.nodes_per_corner={max(2, n // 6)}"])):
-        scene_file = "square-I.toml" if "rigid" in name else "square-I-reference.toml"
-        sc = load_scene(ROOT / "scenes" / scene_file, sets)
-        ring = build_ring(sc)
-        t = time.perf_counter()
-        res = trace_parameter_path(sc, ring, RodModel(ring), "curvature.out_of_plane", 0.0, 2.0,
-                                   switch=False)[0]
-        dt = time.perf_counter() - t
-        rows.append((f"path 0..2, {name}", ring.n_nodes, len(res.points), res.newton_iterations,
-                     dt, res.status))
+def curvature_case(scene_file, sets):
+    sc = load_scene(ROOT / "scenes" / scene_file, sets)
+    ring = build_ring(sc)
+    t = time.perf_counter()
+    res = trace_parameter_path(sc, ring, RodModel(ring), "curvature.out_of_plane", 0.0, 2.0,
+                               switch=False)[0]
+    return time.perf_counter() - t, ring.n_nodes, res, res.newton_iterations
+
+
+def bending_case(n):
     sc = load_scene(ROOT / "scenes/square-I.toml", [f"mesh.nodes_per_edge={n | 1}",
                                                     "bending.from=0.0"])
     ring = build_ring(sc)
     t = time.perf_counter()
     ramp, bend, _ = trace_bending_path(sc, ring, RodModel(ring), sc.bending)
-    dt = time.perf_counter() - t
-    rows.append((f"bending 0..2pi, square-I ({n | 1}/edge)", ring.n_nodes, len(bend.points),
-                 ramp.newton_iterations + bend.newton_iterations, dt, bend.status))
-    print(f"{'case':48s} {'N':>5s} {'points':>7s} {'newton':>7s} {'wall s':>8s} {'ms/point':>9s}")
-    for r in rows:
-        print(f"{r[0]:48s} {r[1]:5d} {r[2]:7d} {r[3]:7d} {r[4]:8.2f} {1e3 * r[4] / r[2]:9.1f}  {r[5]}")
+    return (time.perf_counter() - t, ring.n_nodes, bend,
+            ramp.newton_iterations + bend.newton_iterations)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--nodes", type=int, default=50)
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--no-profile", action="store_true")
+    a = ap.parse_args()
+    n = a.nodes
+    # warm-up: compile every kernel, at this mesh (a first run at a new size is slower)
+    warm = load_scene(ROOT / "scenes/square-I.toml", [f"mesh.nodes_per_edge={n}"])
+    ring = build_ring(warm)
+    trace_parameter_path(warm, ring, RodModel(ring), "curvature.out_of_plane", 0.0, 0.3,
+                         switch=False)
+    bending_case(9)
+    cases = [
+        ("path 0..2, square-I (rigid)",
+         lambda: curvature_case("square-I.toml", [f"mesh.nodes_per_edge={n}"])),
+        (f"path 0..2, square-I-reference (rounded, {n}/{max(2, n // 6)})",
+         lambda: curvature_case("square-I-reference.toml",
+                                [f"mesh.nodes_per_edge={n}",
+                                 f"mesh.nodes_per_corner={max(2, n // 6)}"])),
+        (f"bending 0..2pi, square-I ({n | 1}/edge)", lambda: bending_case(n)),
+    ]
+    print(f"{'case':48s} {'N':>5s} {'points':>7s} {'newton':>7s} {'best s':>7s} {'median':>7s}"
+          f" {'ms/point':>9s}")
+    for name, run in cases:
+        times = []
+        for _ in range(a.repeat):
+            dt, N, res, newton = run()
+            times.append(dt)
+        best = min(times)
+        print(f"{name:48s} {N:5d} {len(res.points):7d} {newton:7d} {best:7.2f} "
+              f"{statistics.median(times):7.2f} {1e3 * best / len(res.points):9.1f}  {res.status}"
+              f"  (all: {', '.join(f'{t:.2f}' for t in times)})")
+    if not a.no_profile:
+        pr = cProfile.Profile()
+        pr.enable()
+        cases[0][1]()
+        pr.disable()
+        print("\ncProfile of one square-I path (own time):")
+        pstats.Stats(pr).sort_stats("tottime").print_stats(12)
 
 
 if __name__ == "__main__":

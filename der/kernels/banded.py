@@ -31,19 +31,22 @@ def scatter_bordered(hv, hs, perm, ridx, rval, rptr, kl, ku, ab):
     nd = 4 * n
     off = kl + ku
     ab[:, :] = 0.0
+    p = np.empty(11, np.int64)
     for i in range(n):
         base = 4 * ((i - 1) % n)
         for a in range(11):
-            ra = perm[(base + a) % nd]
-            for b in range(11):
-                cb = perm[(base + b) % nd]
-                ab[off + ra - cb, cb] += hv[i, a, b]
+            p[a] = perm[(base + a) % nd]
+        for b in range(11):
+            cb = p[b]
+            for a in range(11):
+                ab[off + p[a] - cb, cb] += hv[i, a, b]
     for j in range(n):
         for a in range(6):
-            ra = perm[4 * ((j + a // 3) % n) + a % 3]
-            for b in range(6):
-                cb = perm[4 * ((j + b // 3) % n) + b % 3]
-                ab[off + ra - cb, cb] += hs[j, a, b]
+            p[a] = perm[4 * ((j + a // 3) % n) + a % 3]
+        for b in range(6):
+            cb = p[b]
+            for a in range(6):
+                ab[off + p[a] - cb, cb] += hs[j, a, b]
     for r in range(len(rptr) - 1):
         pr = perm[nd + r]
         for k in range(rptr[r], rptr[r + 1]):

@@ -267,10 +267,11 @@ class BorderedSolver:
 
     def solve(self, b, c, d, r, rlast):
         """Solve [[K, b], [c^T, d]] [z; s] = [r; rlast]."""
+        xb = self.solve_K(b)
+        den = d - c @ xb
+
         def once(r, rl):
             y = self.solve_K(r)
-            xb = self.solve_K(b)
-            den = d - c @ xb
             s_ = (rl - c @ y) / den
             return y - xb * s_, s_
         z, s_ = once(r, rlast)
