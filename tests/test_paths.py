@@ -253,6 +253,25 @@ def test_second_branch_point_of_the_symmetric_path_is_recorded(square_branch):
     assert abs(main.points[i].eigs[1]) < 1e-5
 
 
+def test_a_followed_branch_that_is_a_closed_loop_stops_after_one_turn():
+    """triangle-I: the branch entered from the main path's first branch point (by energy
+    minimisation) is a closed loop with 6 folds that never passes that branch point again.
+    Around the loop the reference frames come back turned (a holonomy), the twist angles with
+    them: the same shape has other dofs, so the loop is recognised on positions and material
+    frames. Measured at 20 nodes per edge: 161 points, 6 folds, 'returned' (before: the point
+    limit, 23 folds in 600 points, the loop traced again and again)."""
+    scene = der.load_scene(SCENES / "triangle-I.toml", ["mesh.nodes_per_edge=20"])
+    ring = build_ring(scene)
+    from der.solvers.paths import trace_parameter_path
+
+    main, br = trace_parameter_path(scene, ring, RodModel(ring), "curvature.out_of_plane", 0.0,
+                                    2.0, max_points=600)[:2]
+    assert main.completed, main.message
+    assert br.status == "returned", f"{br.status}: {br.message}"
+    assert len(br.points) < 300
+    assert sum(p.event == "fold" for p in br.points) == 6
+
+
 # ------------------------------------------------------------------ (e) paths that stop
 
 def test_failed_corrector_stops_with_status_and_keeps_the_start(build):

@@ -569,7 +569,7 @@ class Continuation:
                 pts[-1].event = "end"
                 break
             pt = self.point(s_new, l_new, ntq, ntl, it, branch)
-            if home is not None and self._returned(home, pt, pts):
+            if home is not None and self._returned(home, pt, pts, ds):
                 pts.append(pt)
                 status, msg = "returned", (f"the branch came back to where it started "
                                            f"({p.param} = {pt.lam:.6g}): a closed loop")
@@ -600,22 +600,30 @@ class Continuation:
         return PathResult(pts, status, msg, time.perf_counter() - t_start, self.newton_total,
                           p.param)
 
-    def _returned(self, home, pt, pts):
+    def _returned(self, home, pt, pts, ds):
         """Has a followed branch closed on itself: back at its branch point ``home`` after going
-        away, or back at one of its own earlier points (with the same index)?"""
+        away, or back on its own earlier path, travelling the same way (a closed loop, e.g.
+        when the minimisation that entered it landed on an isola: it never passes ``home``)?
+        The latter: within half a step ``ds`` of a point 20 or more points back, in the
+        arclength metric, with tangents within 25 degrees."""
         def dist(a, b):
             return abs(a.lam - b.lam) + abs(a.energy - b.energy) / max(1.0, abs(b.energy))
 
         def near(a, b, tol):
             # the same state, not a mirror image of it at the same (lam, U): the gauge is fixed,
-            # so the dofs compare directly (mirror images differ by O(1))
-            dq = a.state.q - b.state.q
-            return math.sqrt(self.w * dq @ dq) < tol
+            # so the states compare directly (mirror images differ by O(1))
+            return _state_distance(a.state, b.state, self.w) < tol
         far = max(dist(q, home) for q in pts)
         if far > 0.05 and dist(pt, home) < 0.01 and near(pt, home, 0.2):
             return True
-        return any(dist(pt, q) < 1e-4 and q.index == pt.index and near(pt, q, 0.1)
-                   for q in pts[:-20])
+        r = 0.5 * ds
+        for q in pts[:-20]:
+            if abs(q.lam - pt.lam) >= r or q.tangent is None:
+                continue
+            if (_state_distance(pt.state, q.state, self.w) ** 2 + (pt.lam - q.lam) ** 2 < r * r
+                    and self.w * pt.tangent @ q.tangent + pt.t_lam * q.t_lam > 0.9):
+                return True
+        return False
 
     # ------------------------------------------------------------------ events
     def _events(self, a, b, tq, tl, ds, depth=0, b_on_plane=True):
@@ -761,6 +769,15 @@ class Continuation:
             best.det_sign = self.det_sign(best.state, best.lam)
         best.event = kind
         return best_sig, best
+
+
+def _state_distance(a, b, w):
+    """Root-mean-square distance of two states per node (weight ``w = 1/N``): node positions
+    and material directors d1. Not the dofs: around a closed loop of the path the reference
+    frames come back turned (a holonomy) and the twist angles with them, the same shape having
+    other (u, theta)."""
+    d1a, d1b = a.directors()[0], b.directors()[0]
+    return math.sqrt(w * (np.sum((a.x - b.x) ** 2) + np.sum((d1a - d1b) ** 2)))
 
 
 def _align(state, t_gauge):

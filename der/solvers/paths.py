@@ -90,11 +90,12 @@ def trace_parameter_path(scene, ring, model, param, start, stop, ds=0.01, ds_min
 
 
 def _stability_branch_points(points):
-    """The branch points where the path loses or regains stability (index 0 on one side, 1 on
-    the other): the supercritical pitchforks that :func:`switch_branch` enters by energy
-    minimisation. Elsewhere (index 1 -> 2, ...) minimisation would land on some stable branch
-    unrelated to the branch point. Two events at one point (two eigenvalues crossing together)
-    are tried once."""
+    """The branch points where the path loses or regains stability (index 0 on one side, above
+    0 on the other): the supercritical pitchforks that :func:`switch_branch` enters by energy
+    minimisation. Index 0 -> 2 is a double eigenvalue crossing at once (a symmetric ring's
+    degenerate pair, e.g. the hexagons'). Elsewhere (index 1 -> 2, ...) minimisation would land
+    on some stable branch unrelated to the branch point. Two events at one point (two
+    eigenvalues crossing together) are tried once."""
     out = []
     plain = [i for i, p in enumerate(points) if not p.event or p.event == "end"]
     for i, p in enumerate(points):
@@ -102,7 +103,7 @@ def _stability_branch_points(points):
             continue
         before = [points[j].index for j in plain if j < i]
         after = [points[j].index for j in plain if j > i]
-        if not before or not after or {before[-1], after[0]} != {0, 1}:
+        if not before or not after or before[-1] == after[0] or 0 not in (before[-1], after[0]):
             continue
         if out and abs(out[-1].lam - p.lam) < 1e-6:
             continue
