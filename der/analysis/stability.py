@@ -5,7 +5,7 @@ reported in those dimensionless units. How the six rigid-body modes of a free ri
 the lowest ``k`` eigenpairs of the Hessian on the orthogonal complement of the rigid-motion
 subspace ``Q`` (translations, and rotations ``dx = w x x``, ``dtheta = w . t``) are computed by
 sparse shift-invert (``scipy.sparse.linalg.eigsh`` on ``P (H - sigma I)^-1 P``, ``P = I - Q Q^T``,
-a numba banded solve), with the shift ``sigma`` placed below the lowest eigenvalue, which a
+the banded Cholesky solve by LAPACK's ``dpbtrs``), with the shift ``sigma`` placed below the lowest eigenvalue, which a
 successful banded Cholesky factorisation of ``H - sigma I`` proves. At an equilibrium ``H Q = 0``,
 so these are exactly the physical eigenvalues; the Hessian on ``Q`` is reported as
 ``rigid_eigenvalues`` and ``max |H Q|`` as ``rigid_coupling`` (both zero to round-off there).
