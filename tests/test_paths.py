@@ -272,6 +272,25 @@ def test_a_followed_branch_that_is_a_closed_loop_stops_after_one_turn():
     assert sum(p.event == "fold" for p in br.points) == 6
 
 
+def test_branch_leaves_a_turning_branch_point_whose_other_tangent_is_rough():
+    """square-slots-45-45: the followed branch meets a turning branch point near 0.18. The other
+    branch's tangent there (other_tangent) is off by about 15 degrees (cosine 0.964-0.969 with
+    the tangents a step on, corrector drift 0.27-0.29 ds, whatever the step), which the normal
+    step checks (0.97, 0.25 ds) refused down to ds_min: the branch stopped 'step_too_small'.
+    The step that leaves such a point now allows 0.9 and 0.5 ds. Measured at 20 nodes per edge:
+    the branch reaches 2.0 in 136 points."""
+    scene = der.load_scene(SCENES / "square-slots-45-45.toml", ["mesh.nodes_per_edge=20"])
+    ring = build_ring(scene)
+    from der.solvers.paths import trace_parameter_path
+
+    main, br = trace_parameter_path(scene, ring, RodModel(ring), "curvature.out_of_plane", 0.0,
+                                    2.0, max_points=600)[:2]
+    assert main.completed, main.message
+    assert sum(p.turning for p in br.points) == 1
+    assert br.completed, f"{br.status}: {br.message}"
+    assert br.points[-1].lam == 2.0
+
+
 # ------------------------------------------------------------------ (e) paths that stop
 
 def test_failed_corrector_stops_with_status_and_keeps_the_start(build):

@@ -286,6 +286,8 @@ class Continuation:
     """Pseudo-arclength continuation driver for a :class:`Problem`."""
 
     min_cos = 0.97    # smallest cosine between successive tangents of an accepted step
+    min_cos_leaving = 0.9    # the same two for the step that leaves a turning branch point
+    max_drift_leaving = 0.5
     max_drift = 0.25  # largest corrector distance from the predictor, relative to ds
 
     def __init__(self, problem, tol=1e-7, max_newton=12, stability=None):
@@ -522,8 +524,16 @@ class Continuation:
             if time.perf_counter() - t_start > time_budget_s:
                 status, msg = "time_budget", f"time budget {time_budget_s} s spent"
                 break
-            if base is not None:
-                curv = None  # the step leaves along a new branch: no curvature known
+            # the step leaves a turning branch point along the other branch: no curvature is
+            # known, and the other branch's tangent there (other_tangent) only approximately
+            # (measured on square-slots-45-45: cosine 0.964-0.969 with the tangents a step on,
+            # and a corrector drift of 0.27-0.29 ds, whatever the step), so this one step may
+            # turn and drift further
+            leaving = base is not None
+            if leaving:
+                curv = None
+            min_cos = self.min_cos_leaving if leaving else self.min_cos
+            max_drift = self.max_drift_leaving if leaving else self.max_drift
             prev, base = (base if base is not None else pts[-1]), None
             res = None
             while ds >= ds_min:
@@ -549,7 +559,7 @@ class Continuation:
                         nt = (-nt[0], -nt[1])
                     forward = self.w * tq @ sq + tl * sl > 0
                     cosang = self.w * nt[0] @ tq + nt[1] * tl
-                    if forward and cosang > self.min_cos and drift < self.max_drift * ds:
+                    if forward and cosang > min_cos and drift < max_drift * ds:
                         if (res[1] - stop) * sgn < 0:
                             break
                         # passed the end: land on it exactly (or retry with a shorter step)
