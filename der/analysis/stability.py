@@ -1,18 +1,18 @@
 """Stability of an equilibrium: the lowest eigenvalues of the Hessian, rigid-body modes removed.
 
 The Hessian is of ``U L / (G J)`` with respect to the dofs ``(x / L, theta)``; eigenvalues are
-reported in those dimensionless units. How the six rigid-body modes of a free ring are removed:
-the lowest ``k`` eigenpairs of the Hessian on the orthogonal complement of the rigid-motion
-subspace ``Q`` (translations, and rotations ``dx = w x x``, ``dtheta = w . t``) are computed by
-sparse shift-invert (``scipy.sparse.linalg.eigsh`` on ``P (H - sigma I)^-1 P``, ``P = I - Q Q^T``,
-the banded Cholesky solve by LAPACK's ``dpbtrs``), with the shift ``sigma`` placed below the lowest eigenvalue, which a
-successful banded Cholesky factorisation of ``H - sigma I`` proves. At an equilibrium ``H Q = 0``,
-so these are exactly the physical eigenvalues; the Hessian on ``Q`` is reported as
-``rigid_eigenvalues`` and ``max |H Q|`` as ``rigid_coupling`` (both zero to round-off there).
-``index`` counts the eigenvalues below ``-neg_tol``. ``stable`` also requires the state to be an
-equilibrium (``equilibrium``: the gradient, rigid modes and constraint forces projected out, below
-1e-4 or the round-off floor): away from one the rotations are not zero modes, and projecting them
-out would hide real negative curvature.
+reported in those dimensionless units. How the six rigid-body modes of a free ring are removed: the
+lowest ``k`` eigenpairs of the Hessian on the orthogonal complement of the rigid-motion subspace
+``Q`` (translations, and rotations ``dx = w x x``, ``dtheta = w . t``) are computed by sparse
+shift-invert (``scipy.sparse.linalg.eigsh`` on ``P (H - sigma I)^-1 P``, ``P = I - Q Q^T``, the
+banded Cholesky solve by LAPACK's ``dpbtrs``), with the shift ``sigma`` placed below the lowest
+eigenvalue, which a successful banded Cholesky factorisation of ``H - sigma I`` proves. At an
+equilibrium ``H Q = 0``, so these are exactly the physical eigenvalues; the Hessian on ``Q`` is
+reported as ``rigid_eigenvalues`` and ``max |H Q|`` as ``rigid_coupling`` (both zero to round-off
+there). ``index`` counts the eigenvalues below ``-neg_tol``. ``stable`` also requires the state to
+be an equilibrium (``equilibrium``: the gradient, rigid modes and constraint forces projected out,
+below 1e-4 or the round-off floor): away from one the rotations are not zero modes, and projecting
+them out would hide real negative curvature.
 """
 from __future__ import annotations
 
@@ -35,19 +35,20 @@ class StabilityResult:
 
 
 def stability(model, state, n_eigs=8, want_vectors=False, neg_tol=1e-7, constraints=None,
-              n_rigid=6, equilibrium_known=False, shift_hint=None, start=None,
-              ncv=None) -> StabilityResult:
+              n_rigid=6, equilibrium_known=False, shift_hint=None) -> StabilityResult:
     """Lowest eigenvalues of the Hessian at ``state``. With ``constraints`` (a list of local
     rows ``(dof indices, coefficients, ...)``, e.g. bending loads), the Hessian restricted to
     their null space is approximated by adding ``sigma r r^T`` for each row with sigma 1e4 times
     the largest diagonal entry (error O(1 / sigma)); ``n_rigid`` zero modes (3 translations under
-    loads) are then set aside. ``equilibrium_known``: the caller has just converged the state to
-    an equilibrium (a path point), so the gradient check is skipped (``grad_norm`` is then nan)."""
+    loads) are then projected out. ``equilibrium_known``: the caller has just converged the state
+    to an equilibrium (a path point), so the gradient check is skipped (``grad_norm`` is then
+    nan). ``shift_hint``: the lowest eigenvalue of a nearby state (the previous path point), where
+    the search for the shift starts; only a starting guess, the shift is proven either way."""
     from der.solvers.blas import single_thread
 
     with single_thread():
         return _stability(model, state, n_eigs, want_vectors, neg_tol, constraints, n_rigid,
-                          equilibrium_known, shift_hint, start, ncv)
+                          equilibrium_known, shift_hint)
 
 
 def _penalty(model, constraints, sigma):
@@ -78,7 +79,7 @@ def _add_banded(model, ab, P):
 
 
 def _stability(model, state, n_eigs, want_vectors, neg_tol, constraints=None, n_rigid=6,
-               equilibrium_known=False, shift_hint=None, start=None, ncv=None):
+               equilibrium_known=False, shift_hint=None):
     from scipy.linalg import LinAlgError, cholesky_banded
     from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigsh
 
@@ -156,9 +157,9 @@ def _stability(model, state, n_eigs, want_vectors, neg_tol, constraints=None, n_
     OP = LinearOperator((nd, nd), matvec=op, dtype=float)
     H = LinearOperator((nd, nd), matvec=hmv, dtype=float)
     # a fixed start vector makes the result reproducible (ARPACK would start at random)
-    v0 = op(np.cos(np.arange(nd) * 0.7) + 0.5 if start is None else start)
+    v0 = op(np.cos(np.arange(nd) * 0.7) + 0.5)
     try:
-        w, V = eigsh(H, k=k, sigma=sigma, which="LM", OPinv=OP, v0=v0, ncv=ncv)
+        w, V = eigsh(H, k=k, sigma=sigma, which="LM", OPinv=OP, v0=v0)
     except ArpackNoConvergence:
         try:
             w, V = eigsh(H, k=k, sigma=sigma, which="LM", OPinv=OP, v0=v0, maxiter=50 * nd,

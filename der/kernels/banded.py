@@ -66,4 +66,3 @@ def matvec_general(ab, kl, ku, x):
         for i in range(max(0, j - ku), min(n, j + kl + 1)):
             y[i] += ab[off + i - j, j] * xj
     return y
-
