@@ -6,6 +6,7 @@ order ~2, and DER's Richardson extrapolation within 1e-4 of the BVP (absolute fo
 states); or a failure reported as a status (never an exception, NaN or infinity).
 ``python tests/test_extreme.py`` prints the table of docs/extreme-cases.md.
 """
+import dataclasses
 import math
 import sys
 import time
@@ -40,7 +41,7 @@ def run_case(name, npe, *overrides, ea_factor=1.0, start=None, bvp_tol=1e-6, max
         return {"der": "refused", "npe": npe, "message": str(e)}
     t0 = time.perf_counter()
     ring = build_ring(sc)
-    ring.ea = ring.ea * ea_factor
+    ring = dataclasses.replace(ring, ea=ring.ea * ea_factor)
     model = RodModel(ring)
     try:
         if start is None:

@@ -4,6 +4,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from der.model.rest import RestState
 from der.model.rod import RodModel, RodState
 from der.solvers.start import flat_state
 
@@ -57,9 +58,10 @@ def test_rigid_motion_invariance(build, key):
 
 def rolled_ring(ring, k):
     roll = lambda a: np.roll(a, k, axis=0)  # noqa: E731
-    return dataclasses.replace(ring, lbar=roll(ring.lbar), vlen=roll(ring.vlen),
-                               kbar=roll(ring.kbar), mbar=roll(ring.mbar), S=roll(ring.S),
-                               ea=roll(ring.ea), x0=roll(ring.x0), d1_0=roll(ring.d1_0))
+    geo = dataclasses.replace(ring.geometry, lbar=roll(ring.lbar), vlen=roll(ring.vlen))
+    rest = RestState(roll(ring.kbar), roll(ring.mbar), roll(ring.S))
+    return dataclasses.replace(ring, geometry=geo, rest=rest, ea=roll(ring.ea), x0=roll(ring.x0),
+                               d1_0=roll(ring.d1_0))
 
 
 @pytest.mark.parametrize("key", list(SCENES))
@@ -135,8 +137,6 @@ def test_rigid_modes_are_null_directions_at_any_state(build, key):
 def test_rest_state_kernel_matches_its_numpy_twin(name):
     """The numba rest state (curvature, twist, stiffness) equals the numpy twin (the joints'
     stiffness to the round-off of its central-difference Jacobian, h = 1e-6)."""
-    from der.model.ring import rest_quantities, rest_quantities_numpy
-
     from conftest import SCENES as SCENE_DIR
     from der.model.ring import build_ring
     from der.scene import load_scene
@@ -144,8 +144,8 @@ def test_rest_state_kernel_matches_its_numpy_twin(name):
     ring = build_ring(load_scene(SCENE_DIR / f"{name}.toml", ["mesh.nodes_per_edge=12"],
                                  check_mesh=False))  # a kernel test on purpose coarse
     for kn, k0 in ((0.0, 0.0), (0.7, 0.1), (1.9, -0.3)):
-        a = rest_quantities(ring.geo, kn, k0)
-        b = rest_quantities_numpy(ring.geo, kn, k0)
+        a = dataclasses.astuple(ring.geometry.rest(kn, k0))
+        b = dataclasses.astuple(ring.geometry.rest_numpy(kn, k0))
         np.testing.assert_allclose(a[0], b[0], rtol=0, atol=1e-12)
         np.testing.assert_allclose(a[1], b[1], rtol=0, atol=1e-12)
         np.testing.assert_allclose(a[2], b[2], rtol=1e-8, atol=1e-8 * np.abs(b[2]).max())

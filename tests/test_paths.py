@@ -20,7 +20,7 @@ from der.model.ring import build_ring
 from der.model.rod import RodModel
 from der.studies import bending as bending_study
 from der.studies import path as path_study
-from der.solvers.continuation import Continuation, Problem, switch_branch
+from der.solvers.continuation import Continuation, Problem, StepControl, switch_branch
 from der.solvers.paths import _stability_fn
 from der.solvers.start import flat_state
 
@@ -208,11 +208,12 @@ def square_branch():
     scene = der.load_scene(SCENES / "square-I.toml", ["mesh.nodes_per_edge=25"])
     ring = build_ring(scene)
     model = RodModel(ring)
-    cont = Continuation(Problem(ring, model, "curvature.out_of_plane", (0.0, 0.0)),
-                        stability=_stability_fn(model, 4))
-    main = cont.run(flat_state(ring), 0.0, 0.6, ds=0.01, ds_max=0.05)
+    cont = Continuation(Problem.curvature(model, "curvature.out_of_plane", (0.0, 0.0)),
+                        stability=_stability_fn(4))
+    steps = StepControl(ds=0.01, ds_max=0.05)
+    main = cont.run(flat_state(ring), 0.0, 0.6, steps)
     bps = [i for i, p in enumerate(main.points) if p.event == "branch"]
-    br = switch_branch(cont, main.points[bps[0]], 0.6, ds=0.01, ds_max=0.05) if bps else None
+    br = switch_branch(cont, main.points[bps[0]], 0.6, steps) if bps else None
     return main, bps, br
 
 
@@ -317,8 +318,9 @@ def test_branch_leaves_a_turning_branch_point_whose_other_tangent_is_rough():
 def test_failed_corrector_stops_with_status_and_keeps_the_start(build):
     """A corrector allowed one Newton iteration cannot converge: the path stops at once."""
     scene, ring, model = build("square-I", "mesh.nodes_per_edge=12")
-    cont = Continuation(Problem(ring, model, "curvature.out_of_plane", (0.0, 0.0)), max_newton=1)
-    res = cont.run(flat_state(ring), 0.0, 0.5, ds=0.01, ds_min=1e-3)
+    cont = Continuation(Problem.curvature(model, "curvature.out_of_plane", (0.0, 0.0)),
+                        max_newton=1)
+    res = cont.run(flat_state(ring), 0.0, 0.5, StepControl(ds=0.01, ds_min=1e-3))
     assert res.status == "step_too_small" and not res.completed
     assert "curvature.out_of_plane = 0" in res.message and "ds < 0.001" in res.message
     assert len(res.points) == 1 and res.points[0].lam == 0.0
@@ -329,7 +331,7 @@ def test_a_failed_landing_on_the_end_is_retried_with_a_shorter_step(build, monke
     When that fails (made to here unless the step ended within 1e-3 of the end), the step is
     retried shorter: the path still ends exactly at the end, never short of it as 'completed'."""
     scene, ring, model = build("square-I", "mesh.nodes_per_edge=12")
-    cont = Continuation(Problem(ring, model, "curvature.out_of_plane", (0.0, 0.0)))
+    cont = Continuation(Problem.curvature(model, "curvature.out_of_plane", (0.0, 0.0)))
     real = Continuation.correct
     refused = []
 
@@ -339,7 +341,7 @@ def test_a_failed_landing_on_the_end_is_retried_with_a_shorter_step(build, monke
             return None
         return real(self, state, lam, tq, tlam, anchor, fixed_lam)
     monkeypatch.setattr(Continuation, "correct", picky)
-    res = cont.run(flat_state(ring), 0.0, 0.3, ds=0.01, ds_max=0.05, detect=False)
+    res = cont.run(flat_state(ring), 0.0, 0.3, StepControl(ds=0.01, ds_max=0.05), detect=False)
     assert refused, "the test did not exercise a failed landing"
     assert res.completed, res.message
     assert res.points[-1].lam == 0.3 and res.points[-1].event == "end"

@@ -131,13 +131,13 @@ def test_path_range_second_line_of_defence():
     assert "set mesh.nodes_per_edge >= 32 " in res[0].message
 
 
-def test_rest_quantities_never_divides_by_zero():
-    from der.model.ring import build_ring, rest_quantities, rest_quantities_numpy
+def test_rest_state_never_divides_by_zero():
+    from der.model.ring import build_ring
 
-    ring = build_ring(load_scene(SQUARE))
-    for fn in (rest_quantities, rest_quantities_numpy):
+    geo = build_ring(load_scene(SQUARE)).geometry
+    for fn in (geo.rest, geo.rest_numpy):
         with pytest.raises(ValueError, match="at least half a turn"):
-            fn(ring.geo, 25.0, 0.0)
+            fn(25.0, 0.0)
 
 
 def test_mesh_too_big_for_memory(capsys, monkeypatch):
@@ -361,9 +361,9 @@ def test_path_points_without_a_stability_verdict(square12):
     scene, ring, model, _ = square12
     from der.solvers.start import flat_state
 
-    pr = Problem(ring, model, "curvature.out_of_plane", (0.0, 0.0))
+    pr = Problem.curvature(model, "curvature.out_of_plane", (0.0, 0.0))
     failed = S._failed("no_convergence", "stability: forced", 4 * model.n, 6, 0.0)
-    cont = Continuation(pr, stability=lambda state, lam: failed)
+    cont = Continuation(pr, stability=lambda model, state, lam: failed)
     res = cont.run(flat_state(ring), 0.0, 0.3)
     assert res.completed and res.points[-1].lam == 0.3
     assert all(p.index is None and p.stable is None for p in res.points)

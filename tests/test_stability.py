@@ -7,6 +7,7 @@ import pytest
 from scipy.optimize import brentq
 
 from der.analysis.stability import stability
+from der.model.rest import RestState
 from der.model.rod import RodModel, RodState
 from der.solvers.multilevel import relax_scene
 from der.solvers.newton import relax
@@ -92,9 +93,10 @@ def twisted_ring(N, Tw, B=1.0, ea=1e5):
     ph = 2 * math.pi * np.arange(N) / N
     x = R * np.column_stack([np.cos(ph), np.sin(ph), np.zeros(N)])
     lbar = np.full(N, 2 * R * math.sin(math.pi / N))  # chords: no stretch
-    ring = types.SimpleNamespace(n_nodes=N, lbar=lbar, vlen=lbar.copy(), kbar=np.zeros((N, 2)),
-                                 mbar=np.full(N, Tw / N), ea=np.full(N, ea),
-                                 S=np.repeat(np.diag([B, B, C])[None], N, 0) / lbar[:, None, None])
+    rest = RestState(kbar=np.zeros((N, 2)), mbar=np.full(N, Tw / N),
+                     S=np.repeat(np.diag([B, B, C])[None], N, 0) / lbar[:, None, None])
+    ring = types.SimpleNamespace(n_nodes=N, lbar=lbar, vlen=lbar.copy(), rest=rest,
+                                 ea=np.full(N, ea))
     model = RodModel(ring)
     return model, RodState.from_positions(x, np.tile([0.0, 0.0, 1.0], (N, 1)))
 

@@ -238,7 +238,7 @@ def test_g_lam_of_a_model_parameter_against_finite_differences(key, value, corne
     at a curved, non-equilibrium state (a relaxed ring, perturbed)."""
     from der.model.ring import build_ring
     from der.model.rod import RodModel
-    from der.solvers.parameters import ModelParameter
+    from der.solvers.continuation import ModelParameter
 
     over = {"mesh.nodes_per_edge": 12, "curvature.out_of_plane": 0.5, "ring.corners": corners,
             "mesh.nodes_per_corner": 4}
@@ -247,14 +247,12 @@ def test_g_lam_of_a_model_parameter_against_finite_differences(key, value, corne
     scene = der.load_scene(SQUARE, over)
     eq = der.relax(scene, progress=False, stability=False)
     state = eq.state.moved(1e-3 * np.random.default_rng(1).standard_normal(4 * eq.state.n))
-    par = ModelParameter(scene, key)
-    model = RodModel(build_ring(scene))
+    par = ModelParameter(scene, key, model=RodModel(build_ring(scene)))
     lam = par.lam(value)
-    g_lam = par.g_lam(model, state, lam)
+    g_lam = par.dg_dlam(state, lam)
 
     def grad(lam):
-        par.apply(model, lam)
-        return model.energy_grad(state)[1]
+        return par.model_at(lam).energy_grad(state)[1]
     errs = []
     for h in (2e-3 * lam, 2e-4 * lam):  # not the steps g_lam takes itself
         fd = (grad(lam + h) - grad(lam - h)) / (2 * h)

@@ -20,6 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from der.model.assembly import add_penalty_rows, dense_rows
+from der.model.rod import RigidModes
+
 
 @dataclass
 class StabilityResult:
@@ -64,7 +67,7 @@ def stability(model, state, n_eigs=8, want_vectors=False, neg_tol=1e-7, constrai
               n_rigid=6, equilibrium_known=False, shift_hint=None,
               time_budget_s=600.0) -> StabilityResult:
     """Lowest eigenvalues of the Hessian at ``state``. With ``constraints`` (a list of local
-    rows ``(dof indices, coefficients, ...)``, e.g. bending loads), the Hessian restricted to
+    rows, :class:`der.model.assembly.ConstraintRow`, e.g. bending loads), the Hessian restricted to
     their null space is approximated by adding ``sigma r r^T`` for each row with sigma 1e4 times
     the largest diagonal entry (error O(1 / sigma)); ``n_rigid`` zero modes (3 translations under
     loads) are then projected out. ``equilibrium_known``: the caller has just converged the state
@@ -101,150 +104,21 @@ class _NoConvergence(Exception):
     pass
 
 
-def _penalty(model, constraints, sigma):
-    import scipy.sparse as sp
-
-    rr, cc, vv = [], [], []
-    for idx, val, *_ in constraints:
-        rr.append(np.repeat(idx, len(idx)))
-        cc.append(np.tile(idx, len(idx)))
-        vv.append(sigma * np.outer(val, val).ravel())
-    nd = 4 * model.n
-    return sp.coo_matrix((np.concatenate(vv), (np.concatenate(rr), np.concatenate(cc))),
-                         shape=(nd, nd)).tocsr()
-
-
 def hmv_dense(hmv, nd):
     """The dense matrix of the operator ``hmv`` (for the rare dense fallback)."""
     return np.column_stack([hmv(e) for e in np.eye(nd)])
 
 
-def _add_banded(model, ab, P):
-    P = P.tocoo()
-    i, j = model.pos[P.row], model.pos[P.col]
-    keep = i <= j
-    if np.any(j[keep] - i[keep] > model.bw):
-        raise ValueError("constraint rows reach outside the Hessian's band")
-    np.add.at(ab, (model.bw + i[keep] - j[keep], j[keep]), P.data[keep])
-
-
 def _stability(model, state, n_eigs, want_vectors, neg_tol, constraints=None, n_rigid=6,
                equilibrium_known=False, shift_hint=None, deadline=float("inf")):
-    import time
-
-    from scipy.linalg import LinAlgError, cholesky_banded
-    from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigsh
-
-    from der.kernels.banded import matvec
-
-    _, _, hv, hs = model.local_hessians(state)
-    ab, lay = model.hessian(state, hv, hs)  # with contact: its blocks, in their band layout
-    if not np.all(np.isfinite(ab)):
-        raise FloatingPointError("the Hessian is not finite")
-    if constraints:
-        P = _penalty(model, constraints, 1e4 * float(np.abs(ab[-1]).max()))
-        _add_banded(lay, ab, P)
-    nd = ab.shape[1]
-    pos = lay.pos
-
-    def hmv(v):  # H v from the band, in the natural dof order
-        r = np.empty(nd)
-        r[pos] = np.ravel(v)
-        return matvec(ab, r)[pos]
-
-    Q = np.ascontiguousarray(model.rigid_modes(state)[:, :n_rigid])
-    k = min(n_eigs, nd - n_rigid - 2)
-    scale = max(1.0, float(np.abs(ab[-1]).max()) * 1e-9)
-
-    def chol(sig):
-        m = ab.copy()
-        m[-1] -= sig
-        try:
-            return cholesky_banded(m, lower=False, check_finite=False)
-        except LinAlgError:
-            return None
-
-    # a shift below every eigenvalue, proven by a successful Cholesky of H - sigma I; the rigid
-    # modes' zeros put it below 0. ``shift_hint`` (the lowest eigenvalue of a nearby state, e.g.
-    # the previous path point) starts the search close below the lowest eigenvalue.
-    sigma = -1e-3 * scale
-    if shift_hint is not None and shift_hint < 0:
-        sigma = min(sigma, shift_hint - 0.1 * abs(shift_hint))
-    c = chol(sigma)
-    if c is None:
-        # geometric search down, then bisection back up between the last failure and the first
-        # success, so that the shift ends close below the lowest eigenvalue (a shift far below
-        # it leaves the wanted eigenvalues poorly separated and ARPACK slow)
-        fail = sigma
-        for _ in range(40):
-            sigma = (2 if shift_hint is not None else 10) * sigma
-            c = chol(sigma)
-            if c is not None:
-                break
-            fail = sigma
-        for _ in range(12):
-            if fail - sigma < 0.1 * abs(sigma):
-                break
-            mid = 0.5 * (sigma + fail)
-            cm = chol(mid)
-            if cm is None:
-                fail = mid
-            else:
-                sigma, c = mid, cm
-        if c is None:
-            raise FloatingPointError("no shift below the spectrum found (Cholesky of H - sigma I "
-                                     f"failed down to sigma = {sigma:.3g})")
-
-    # shift-invert on the complement of the rigid modes: P (H - sigma I)^-1 P, P = I - Q Q^T.
-    # At an equilibrium H Q = 0, so H maps that complement into itself and the eigenvalues found
-    # are exactly the physical ones; the rigid modes are the zeros of the operator, never wanted.
-    from scipy.linalg.lapack import dpbtrs
-
-    Qt = np.ascontiguousarray(Q.T)
-
-    def op(v):
-        if time.perf_counter() > deadline:
-            raise _Timeout
-        v = np.ravel(v)
-        r = np.empty(nd)
-        r[pos] = v - Q @ (Qt @ v)
-        y = dpbtrs(c, r, lower=0, overwrite_b=1)[0][pos]
-        return y - Q @ (Qt @ y)
-
-    OP = LinearOperator((nd, nd), matvec=op, dtype=float)
-    H = LinearOperator((nd, nd), matvec=hmv, dtype=float)
-    # a fixed start vector makes the result reproducible (ARPACK would start at random)
-    v0 = op(np.cos(np.arange(nd) * 0.7) + 0.5)
-    tries = [dict(), dict(maxiter=50 * nd, ncv=min(nd - n_rigid - 1, max(4 * k, 40)))]
-    w = None
-    errors = []
-    for extra in tries:
-        try:
-            w, V = eigsh(H, k=k, sigma=sigma, which="LM", OPinv=OP, v0=v0, **extra)
-            break
-        except ArpackNoConvergence as e:
-            errors.append(str(e))
-    if w is None:
-        if nd > DENSE_MAX_DOFS:
-            raise _NoConvergence(f"ARPACK did not converge ({errors[-1]}; shift {sigma:.3g}, "
-                                 f"also with a larger Krylov space); {nd} dofs is too many for "
-                                 f"the dense fallback (<= {DENSE_MAX_DOFS})")
-        from scipy.linalg import eigh  # dense fallback: exact, O(nd^3), rare
-
-        Hd = hmv_dense(hmv, nd)
-        Hd = Hd + (abs(sigma) + np.abs(Hd).sum(1).max()) * (Q @ Q.T)  # rigid modes on top
-        w, V = eigh(Hd, subset_by_index=(0, k - 1))
-    # a fixed sign for every mode: its largest component positive
-    big = np.argmax(np.abs(V), axis=0)
-    V = V * np.sign(V[big, np.arange(V.shape[1])])
-    order = np.argsort(w)
-    lam, V = w[order], V[:, order]
-    HQ = np.column_stack([hmv(q) for q in Q.T])
-    rigid = np.linalg.eigvalsh(Q.T @ HQ)
-    coupling = float(np.abs(HQ).max()) if n_rigid else 0.0
+    op = _ShiftedHessian.at(model, state, constraints, n_rigid, shift_hint, deadline)
+    lam, V = op.lowest(min(n_eigs, op.nd - n_rigid - 2))
+    HQ = np.column_stack([op.hmv(q) for q in op.Q.T])
     index = int(np.sum(lam < -neg_tol))
-    common = dict(index=index, eigenvalues=lam[:n_eigs], rigid_eigenvalues=rigid,
-                  rigid_coupling=coupling, modes=V[:, :n_eigs] if want_vectors else None,
+    common = dict(index=index, eigenvalues=lam[:n_eigs],
+                  rigid_eigenvalues=np.linalg.eigvalsh(op.Q.T @ HQ),
+                  rigid_coupling=float(np.abs(HQ).max()) if n_rigid else 0.0,
+                  modes=V[:, :n_eigs] if want_vectors else None,
                   index_is_lower_bound=bool(len(lam) and lam[-1] < -neg_tol))
     if equilibrium_known:
         return StabilityResult(stable=index == 0, grad_norm=float("nan"), equilibrium=True,
@@ -252,11 +126,141 @@ def _stability(model, state, n_eigs, want_vectors, neg_tol, constraints=None, n_
     # away from an equilibrium rotations are not zero modes and the verdict means nothing
     g = model.energy_grad(state)[1]
     if constraints:
-        C = np.zeros((len(constraints), nd))
-        for r_, (idx, val, *_) in enumerate(constraints):
-            C[r_, idx] += val
+        C = dense_rows(constraints, op.nd)
         g = g - C.T @ np.linalg.lstsq(C.T, g, rcond=None)[0]
-    g = g - Q @ (Q.T @ g)
-    gn = float(np.abs(g).max())
-    eq = gn < max(1e-4, 1e3 * 8 * np.finfo(float).eps * float(np.abs(ab[-1]).max()))
+    gn = float(np.abs(RigidModes(op.Q).project(g)).max())
+    eq = gn < max(1e-4, 1e3 * 8 * np.finfo(float).eps * float(np.abs(op.ab[-1]).max()))
     return StabilityResult(stable=(index == 0) and eq, grad_norm=gn, equilibrium=eq, **common)
+
+
+def _chol(ab, sig):
+    """The upper banded Cholesky factor of ``H - sig I``, or None if it is not positive
+    definite."""
+    from scipy.linalg import LinAlgError, cholesky_banded
+
+    m = ab.copy()
+    m[-1] -= sig
+    try:
+        return cholesky_banded(m, lower=False, check_finite=False)
+    except LinAlgError:
+        return None
+
+
+def proven_shift(ab, shift_hint=None):
+    """(sigma, factor): a shift below every eigenvalue of the banded ``H``, proven by a
+    successful Cholesky of ``H - sigma I``; the rigid modes' zeros put it below 0.
+    ``shift_hint`` (the lowest eigenvalue of a nearby state, e.g. the previous path point)
+    starts the search close below the lowest eigenvalue. FloatingPointError if none is found."""
+    scale = max(1.0, float(np.abs(ab[-1]).max()) * 1e-9)
+    sigma = -1e-3 * scale
+    if shift_hint is not None and shift_hint < 0:
+        sigma = min(sigma, shift_hint - 0.1 * abs(shift_hint))
+    c = _chol(ab, sigma)
+    if c is not None:
+        return sigma, c
+    # geometric search down, then bisection back up between the last failure and the first
+    # success, so that the shift ends close below the lowest eigenvalue (a shift far below it
+    # leaves the wanted eigenvalues poorly separated and ARPACK slow)
+    fail = sigma
+    for _ in range(40):
+        sigma = (2 if shift_hint is not None else 10) * sigma
+        c = _chol(ab, sigma)
+        if c is not None:
+            break
+        fail = sigma
+    for _ in range(12):
+        if fail - sigma < 0.1 * abs(sigma):
+            break
+        mid = 0.5 * (sigma + fail)
+        cm = _chol(ab, mid)
+        if cm is None:
+            fail = mid
+        else:
+            sigma, c = mid, cm
+    if c is None:
+        raise FloatingPointError("no shift below the spectrum found (Cholesky of H - sigma I "
+                                 f"failed down to sigma = {sigma:.3g})")
+    return sigma, c
+
+
+class _ShiftedHessian:
+    """The banded Hessian at a state (constraint penalties added), its rigid modes ``Q`` and a
+    proven shift ``sigma`` with the factor of ``H - sigma I``."""
+
+    def __init__(self, ab, layout, Q, sigma, c, deadline):
+        self.ab, self.layout, self.Q, self.sigma, self.c = ab, layout, Q, sigma, c
+        self.nd = ab.shape[1]
+        self.deadline = deadline
+        self.Qt = np.ascontiguousarray(Q.T)
+
+    @classmethod
+    def at(cls, model, state, constraints, n_rigid, shift_hint, deadline):
+        _, _, hv, hs = model.local_hessians(state)
+        ab, lay = model.hessian(state, hv, hs)  # with contact: its blocks, in their layout
+        if not np.all(np.isfinite(ab)):
+            raise FloatingPointError("the Hessian is not finite")
+        if constraints:
+            add_penalty_rows(lay, ab, constraints, 1e4 * float(np.abs(ab[-1]).max()))
+        Q = np.ascontiguousarray(model.rigid_modes(state)[:, :n_rigid])
+        sigma, c = proven_shift(ab, shift_hint)
+        return cls(ab, lay, Q, sigma, c, deadline)
+
+    def hmv(self, v):
+        """H v from the band, in the natural dof order."""
+        from der.kernels.banded import matvec
+
+        return self.layout.from_band(matvec(self.ab, self.layout.to_band(np.ravel(v))))
+
+    def op(self, v):
+        """``P (H - sigma I)^-1 P v``, ``P = I - Q Q^T``: shift-invert on the complement of the
+        rigid modes. At an equilibrium H Q = 0, so H maps that complement into itself and the
+        eigenvalues found are exactly the physical ones; the rigid modes are the zeros of the
+        operator, never wanted."""
+        import time
+
+        from scipy.linalg.lapack import dpbtrs
+
+        if time.perf_counter() > self.deadline:
+            raise _Timeout
+        v = np.ravel(v)
+        Q, Qt, lay = self.Q, self.Qt, self.layout
+        y = lay.from_band(dpbtrs(self.c, lay.to_band(v - Q @ (Qt @ v)), lower=0,
+                                 overwrite_b=1)[0])
+        return y - Q @ (Qt @ y)
+
+    def lowest(self, k):
+        """The ``k`` lowest eigenpairs off the rigid modes, ascending, each mode's largest
+        component positive: ARPACK, retried with a larger Krylov space, then (up to
+        DENSE_MAX_DOFS) a dense eigensolver."""
+        from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigsh
+
+        nd, n_rigid = self.nd, self.Q.shape[1]
+        OP = LinearOperator((nd, nd), matvec=self.op, dtype=float)
+        H = LinearOperator((nd, nd), matvec=self.hmv, dtype=float)
+        # a fixed start vector makes the result reproducible (ARPACK would start at random)
+        v0 = self.op(np.cos(np.arange(nd) * 0.7) + 0.5)
+        w, errors = None, []
+        for extra in (dict(), dict(maxiter=50 * nd, ncv=min(nd - n_rigid - 1, max(4 * k, 40)))):
+            try:
+                w, V = eigsh(H, k=k, sigma=self.sigma, which="LM", OPinv=OP, v0=v0, **extra)
+                break
+            except ArpackNoConvergence as e:
+                errors.append(str(e))
+        if w is None:
+            w, V = self._dense(k, errors[-1])
+        big = np.argmax(np.abs(V), axis=0)
+        V = V * np.sign(V[big, np.arange(V.shape[1])])
+        order = np.argsort(w)
+        return w[order], V[:, order]
+
+    def _dense(self, k, error):
+        if self.nd > DENSE_MAX_DOFS:
+            raise _NoConvergence(f"ARPACK did not converge ({error}; shift {self.sigma:.3g}, "
+                                 f"also with a larger Krylov space); {self.nd} dofs is too many "
+                                 f"for the dense fallback (<= {DENSE_MAX_DOFS})")
+        from scipy.linalg import eigh  # dense fallback: exact, O(nd^3), rare
+
+        Q = self.Q
+        Hd = hmv_dense(self.hmv, self.nd)
+        Hd = Hd + (abs(self.sigma) + np.abs(Hd).sum(1).max()) * (Q @ Q.T)  # rigid modes on top
+        return eigh(Hd, subset_by_index=(0, k - 1))

@@ -21,28 +21,48 @@ def matvec(ab, x):
 
 
 @njit(cache=True)
-def scatter_bordered(hv, hs, perm, ridx, rval, rptr, kl, ku, ab):
+def scatter_banded(hv, hs, vdofs, edofs, pos, bw, ab):
+    """Add the local Hessians into LAPACK upper banded storage ``ab`` (bw + 1, 4N) of the matrix
+    permuted by ``pos`` (pos[k] = row of dof k), i.e. ab[bw + pos[r] - pos[c], pos[c]] for
+    pos[r] <= pos[c]: ``hv[i]`` on the dofs ``vdofs[i]`` (N, 11) of vertex stencil ``i``,
+    ``hs[j]`` on ``edofs[j]`` (N, 6) of edge ``j`` (der.model.assembly.Stencils)."""
+    ab[:, :] = 0.0
+    for i in range(hv.shape[0]):
+        for a in range(11):
+            ra = pos[vdofs[i, a]]
+            for b in range(11):
+                cb = pos[vdofs[i, b]]
+                if ra <= cb:
+                    ab[bw + ra - cb, cb] += hv[i, a, b]
+    for j in range(hs.shape[0]):
+        for a in range(6):
+            ra = pos[edofs[j, a]]
+            for b in range(6):
+                cb = pos[edofs[j, b]]
+                if ra <= cb:
+                    ab[bw + ra - cb, cb] += hs[j, a, b]
+
+
+@njit(cache=True)
+def scatter_bordered(hv, hs, vdofs, edofs, perm, ridx, rval, rptr, kl, ku, ab):
     """LAPACK general band storage ``ab`` (2 kl + ku + 1, n), ``ab[kl + ku + i - j, j] = K[i, j]``,
     of ``K = [[H, C^T], [C, 0]]`` permuted by ``perm`` (index -> banded position): ``H`` from
-    the local Hessians (vertex stencils ``hv``, stretching stencils ``hs``, as
-    ``der.kernels.rod.energy_grad_hess`` returns them) and the constraint rows in CSR form
-    (``ridx[rptr[r]:rptr[r + 1]]`` dof indices, ``rval`` coefficients)."""
-    n = hv.shape[0]
-    nd = 4 * n
+    the local Hessians on their stencils' dofs (as :func:`scatter_banded`) and the constraint
+    rows in CSR form (``ridx[rptr[r]:rptr[r + 1]]`` dof indices, ``rval`` coefficients)."""
+    nd = 4 * hv.shape[0]
     off = kl + ku
     ab[:, :] = 0.0
     p = np.empty(11, np.int64)
-    for i in range(n):
-        base = 4 * ((i - 1) % n)
+    for i in range(hv.shape[0]):
         for a in range(11):
-            p[a] = perm[(base + a) % nd]
+            p[a] = perm[vdofs[i, a]]
         for b in range(11):
             cb = p[b]
             for a in range(11):
                 ab[off + p[a] - cb, cb] += hv[i, a, b]
-    for j in range(n):
+    for j in range(hs.shape[0]):
         for a in range(6):
-            p[a] = perm[4 * ((j + a // 3) % n) + a % 3]
+            p[a] = perm[edofs[j, a]]
         for b in range(6):
             cb = p[b]
             for a in range(6):

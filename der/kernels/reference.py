@@ -1,8 +1,11 @@
-"""Numpy twins of the numba kernels in :mod:`der.kernels.rod`, written for clarity, not speed.
+"""Numpy twins of the numba kernels (:mod:`der.kernels.rod`, :mod:`der.kernels.rest`,
+:mod:`der.kernels.contact`), written for clarity, not speed.
 
-They evaluate the same energy straight from its definition (frames transported from a source
-configuration, then curvature, twist and stretch), without any of the kernels' closed-form
-derivatives, so that tests can compare the two and finite-difference the twin.
+They evaluate the same quantities straight from their definitions (the energy: frames
+transported from a source configuration, then curvature, twist and stretch; the rest state:
+rotations composed and read back as strains; contact: distances of all segment pairs), without
+any of the kernels' closed-form derivatives, so that tests can compare the two and
+finite-difference the twin.
 """
 import numpy as np
 
@@ -31,6 +34,18 @@ def frames(x, u_src, t_src, mref_src):
     return t, le, u, mref
 
 
+def vertex_strains(t, d1, d2, theta, mref):
+    """The discrete strains at each vertex ``i`` (between edges ``i - 1`` and ``i``): material
+    curvatures (N, 2) from the curvature binormal ``kb = 2 t_e x t_f / (1 + t_e . t_f)`` and
+    the two edges' directors, and twist (N,) ``theta_i - theta_{i-1} + mref_i``."""
+    te = np.roll(t, 1, axis=0)
+    chi = 1.0 + np.einsum("ij,ij->i", te, t)
+    kb = 2.0 * np.cross(te, t) / chi[:, None]
+    k1 = 0.5 * np.einsum("ij,ij->i", kb, np.roll(d1, 1, axis=0) + d1)
+    k2 = 0.5 * np.einsum("ij,ij->i", kb, np.roll(d2, 1, axis=0) + d2)
+    return np.column_stack([k1, k2]), theta - np.roll(theta, 1) + mref
+
+
 def energy(q, u_src, t_src, mref_src, lbar, kbar, mbar, S, ea):
     """Total energy at dofs ``q`` (4N,) with reference frames transported from the source."""
     n = q.size // 4
@@ -42,13 +57,8 @@ def energy(q, u_src, t_src, mref_src, lbar, kbar, mbar, S, ea):
     d1 = c * u + s * v
     d2 = -s * u + c * v
     es = 0.5 * ea * lbar * (le / lbar - 1.0) ** 2
-    te = np.roll(t, 1, axis=0)
-    chi = 1.0 + np.einsum("ij,ij->i", te, t)
-    kb = 2.0 * np.cross(te, t) / chi[:, None]
-    k1 = 0.5 * np.einsum("ij,ij->i", kb, np.roll(d1, 1, axis=0) + d1)
-    k2 = 0.5 * np.einsum("ij,ij->i", kb, np.roll(d2, 1, axis=0) + d2)
-    m = theta - np.roll(theta, 1) + mref
-    r = np.column_stack([k1 - kbar[:, 0], k2 - kbar[:, 1], m - mbar])
+    kappa, m = vertex_strains(t, d1, d2, theta, mref)
+    r = np.column_stack([kappa - kbar, m - mbar])
     eb = 0.5 * np.einsum("ia,iab,ib->i", r, S, r)
     return es.sum() + eb.sum()
 
@@ -170,3 +180,66 @@ def contact_barrier_terms_energy(x, nodes, d, dhat, kappa, weight, eps_x):
     m = np.where((eps_x > 0) & (c < eps_x), 2 * c / eps - c ** 2 / eps ** 2, 1.0)
     b = np.where(g <= 0, np.inf, m * b)
     return float(np.sum(weight * kappa * b))
+
+
+# ---------------------------------------------------------------- the rest state (kernels.rest)
+
+
+def rotation_matrices(w):
+    """Rodrigues' formula for a stack of rotation vectors (M, 3) -> (M, 3, 3)."""
+    th = np.linalg.norm(w, axis=1)
+    k = w / np.where(th > 0, th, 1.0)[:, None]
+    K = np.zeros((len(w), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
+    s, c = np.sin(th)[:, None, None], np.cos(th)[:, None, None]
+    return np.eye(3)[None] + s * K + (1 - c) * K @ K
+
+
+def strains_of_rotations(R):
+    """Discrete (kappa_1, kappa_2, twist) between a frame and the frame rotated by each ``R``
+    (M, 3, 3) in its body coordinates (columns of the frames: d1, d2, t) -> three (M,)."""
+    tf = R[:, :, 2]
+    chi = 1.0 + tf[:, 2]
+    kb = 2.0 * np.column_stack([-tf[:, 1], tf[:, 0], np.zeros(len(R))]) / chi[:, None]
+    k1 = 0.5 * (kb[:, 0] + np.einsum("ij,ij->i", kb, R[:, :, 0]))
+    k2 = 0.5 * (kb[:, 1] + np.einsum("ij,ij->i", kb, R[:, :, 1]))
+    te = np.array([0.0, 0.0, 1.0])
+    p = np.array([1.0, 0, 0])[None] - (tf[:, 0] / chi)[:, None] * (te[None] + tf)
+    m = np.arctan2(np.einsum("ij,ij->i", np.cross(p, R[:, :, 0]), tf),
+                   np.einsum("ij,ij->i", p, R[:, :, 0]))
+    return k1, k2, m
+
+
+def joint_stiffnesses(Kmat, la, lb, R, h=1e-6):
+    """Stiffness (M, 3, 3) of the vertices at rigid joints (der.model.joints: the two half
+    cells in series, read through the Jacobian of the discrete strains by central
+    differences); ``la``, ``lb`` (M,) the edges' lengths, ``R`` (M, 3, 3) the rest rotations."""
+    M = len(R)
+    Ki = np.linalg.inv(Kmat)
+    Keff = np.linalg.inv(0.5 * la[:, None, None] * Ki[None]
+                         + 0.5 * lb[:, None, None] * R @ Ki[None] @ np.transpose(R, (0, 2, 1)))
+    w = np.concatenate([h * np.eye(3), -h * np.eye(3)])           # (6, 3)
+    Rp = rotation_matrices(np.tile(w, (M, 1))).reshape(M, 6, 3, 3) @ R[:, None]
+    k1, k2, m = strains_of_rotations(Rp.reshape(-1, 3, 3))
+    r = np.stack([k1, k2, m], axis=-1).reshape(M, 6, 3)
+    J = np.transpose((r[:, :3] - r[:, 3:]) / (2 * h), (0, 2, 1))  # J[:, :, k] = dr / dw_k
+    Ji = np.linalg.inv(J)
+    S = np.transpose(Ji, (0, 2, 1)) @ Keff @ Ji
+    return 0.5 * (S + np.transpose(S, (0, 2, 1)))
+
+
+def rest_state(lbar, vlen, k1, k2, joints, joint_rot, Kmat, h=1e-6):
+    """Numpy twin of :func:`der.kernels.rest.rest_state` (``joints``: the vertex of each rigid
+    joint, in the order of ``joint_rot``)."""
+    N = len(lbar)
+    w = 0.5 * lbar[:, None] * np.column_stack([k1, k2, np.zeros(N)])
+    half = rotation_matrices(w)
+    R = np.roll(half, 1, axis=0) @ half  # half of edge i-1, then half of edge i
+    if len(joints):
+        R[joints] = np.roll(half, 1, axis=0)[joints] @ joint_rot @ half[joints]
+    k1r, k2r, m = strains_of_rotations(R)
+    S = np.repeat(Kmat[None], N, axis=0) / vlen[:, None, None]
+    if len(joints):
+        S[joints] = joint_stiffnesses(Kmat, lbar[(joints - 1) % N], lbar[joints], R[joints], h)
+    return np.column_stack([k1r, k2r]), m, S

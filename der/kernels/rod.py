@@ -258,6 +258,23 @@ _MINUS = np.array([0, 1, 2, 4, 5, 6, -1, -1])
 
 
 @njit(cache=True)
+def _stretch(ea, lbar, le, j):
+    """Edge ``j``'s strain ``s = l / lbar - 1`` and stretching energy ``ea lbar s^2 / 2``."""
+    s = le[j] / lbar[j] - 1.0
+    return s, 0.5 * ea[j] * lbar[j] * s * s
+
+
+@njit(cache=True)
+def _law(S, i, r0, r1, r2):
+    """The quadratic law at vertex ``i``: the moments ``S_i r`` conjugate to the strains
+    ``r = (kappa_1 - kbar_1, kappa_2 - kbar_2, m - mbar)``; the vertex energy is
+    ``r . S_i r / 2``."""
+    return (S[i, 0, 0] * r0 + S[i, 0, 1] * r1 + S[i, 0, 2] * r2,
+            S[i, 1, 0] * r0 + S[i, 1, 1] * r1 + S[i, 1, 2] * r2,
+            S[i, 2, 0] * r0 + S[i, 2, 1] * r1 + S[i, 2, 2] * r2)
+
+
+@njit(cache=True)
 def _vertex(x, theta, t, le, d1, d2, i, mref, kbar, mbar, S, want_hess, G, Hl):
     """Energy of vertex i; its gradient in the local variables into ``G[3]``; its Hessian in
     the local variables into ``Hl`` (8, 8) if ``want_hess``."""
@@ -280,9 +297,7 @@ def _vertex(x, theta, t, le, d1, d2, i, mref, kbar, mbar, S, want_hess, G, Hl):
     r0 = k1 - kbar[i, 0]
     r1 = k2 - kbar[i, 1]
     r2 = m - mbar[i]
-    sr0 = S[i, 0, 0] * r0 + S[i, 0, 1] * r1 + S[i, 0, 2] * r2
-    sr1 = S[i, 1, 0] * r0 + S[i, 1, 1] * r1 + S[i, 1, 2] * r2
-    sr2 = S[i, 2, 0] * r0 + S[i, 2, 1] * r1 + S[i, 2, 2] * r2
+    sr0, sr1, sr2 = _law(S, i, r0, r1, r2)
     energy = 0.5 * (r0 * sr0 + r1 * sr1 + r2 * sr2)
     if want_hess:
         Hl[:, :] = 0.0
@@ -316,8 +331,7 @@ def energy_terms(x, theta, u, mref, lbar, kbar, mbar, S, ea):
     tot_b = 0.0
     tot_t = 0.0
     for j in range(n):
-        s = le[j] / lbar[j] - 1.0
-        es[j] = 0.5 * ea[j] * lbar[j] * s * s
+        es[j] = _stretch(ea, lbar, le, j)[1]
         tot_s += es[j]
     for i in range(n):
         e = (i - 1) % n
@@ -327,9 +341,7 @@ def energy_terms(x, theta, u, mref, lbar, kbar, mbar, S, ea):
         r0 = 0.5 * _dot(kb, _add(_row(d1, e), _row(d1, i))) - kbar[i, 0]
         r1 = 0.5 * _dot(kb, _add(_row(d2, e), _row(d2, i))) - kbar[i, 1]
         r2 = theta[i] - theta[e] + mref[i] - mbar[i]
-        sr0 = S[i, 0, 0] * r0 + S[i, 0, 1] * r1 + S[i, 0, 2] * r2
-        sr1 = S[i, 1, 0] * r0 + S[i, 1, 1] * r1 + S[i, 1, 2] * r2
-        sr2 = S[i, 2, 0] * r0 + S[i, 2, 1] * r1 + S[i, 2, 2] * r2
+        sr0, sr1, sr2 = _law(S, i, r0, r1, r2)
         b = 0.5 * (r0 * sr0 + r1 * sr1)
         w = 0.5 * r2 * sr2
         ev[i] = b + w
@@ -352,8 +364,8 @@ def energy_grad_hess(x, theta, u, mref, lbar, kbar, mbar, S, ea, want_hess):
     Hl = np.empty((8, 8))
     energy = 0.0
     for j in range(n):
-        s = le[j] / lbar[j] - 1.0
-        energy += 0.5 * ea[j] * lbar[j] * s * s
+        s, ej = _stretch(ea, lbar, le, j)
+        energy += ej
         a = 4 * j
         b = 4 * ((j + 1) % n)
         for k in range(3):
@@ -388,36 +400,6 @@ def energy_grad_hess(x, theta, u, mref, lbar, kbar, mbar, S, ea, want_hess):
                         if _MINUS[m] >= 0:
                             hv[i, _MINUS[k], _MINUS[m]] += h
     return energy, grad, hv, hs
-
-
-# ---------------------------------------------------------------- assembly into banded storage
-
-
-@njit(cache=True)
-def scatter_banded(hv, hs, pos, bw, ab):
-    """Add the local Hessians into LAPACK upper banded storage ``ab`` (bw + 1, 4N) of the matrix
-    permuted by ``pos`` (pos[k] = row of dof k), i.e. ab[bw + pos[r] - pos[c], pos[c]] for
-    pos[r] <= pos[c]. The closed loop's wrap-around is folded into a narrow band by ``pos``."""
-    n = hv.shape[0]
-    nd = 4 * n
-    ab[:, :] = 0.0
-    for i in range(n):
-        base = 4 * ((i - 1) % n)
-        for a in range(11):
-            ra = pos[(base + a) % nd]
-            for b in range(11):
-                cb = pos[(base + b) % nd]
-                if ra <= cb:
-                    ab[bw + ra - cb, cb] += hv[i, a, b]
-    for j in range(n):
-        for a in range(6):
-            da = 4 * ((j + a // 3) % n) + a % 3
-            ra = pos[da]
-            for b in range(6):
-                db = 4 * ((j + b // 3) % n) + b % 3
-                cb = pos[db]
-                if ra <= cb:
-                    ab[bw + ra - cb, cb] += hs[j, a, b]
 
 
 @njit(cache=True)

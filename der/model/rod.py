@@ -25,6 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from der.kernels import rod as K
+from der.model import assembly
+from der.model.assembly import BandLayout, Stencils
 
 
 @dataclass
@@ -97,83 +99,147 @@ class RodState:
         return d1, d2, t, le
 
 
-def folded_order(n):
-    """Position of each node in the order 0, N-1, 1, N-2, ...: neighbours stay within 2."""
-    p = np.arange(n)
-    return np.where(p < (n + 1) // 2, 2 * p, 2 * (n - 1 - p) + 1)
+TERMS = ("stretch", "bend", "twist", "contact")
 
 
-class BandLayout:
-    """A dof order ``pos`` (pos[k] = row of dof k) and half-bandwidth ``bw`` of a banded Hessian,
-    as :class:`RodModel` has its own (``model.pos``, ``model.bw``)."""
+@dataclass(frozen=True)
+class Strains:
+    """The discrete strains of a state: per vertex the integrated material curvatures ``kappa``
+    (N, 2) and twist ``twist`` (N,) (reference twist plus the twist angles' difference), and per
+    edge the stretch ``stretch`` (N,) = l / lbar - 1."""
 
-    def __init__(self, pos, bw):
-        self.pos, self.bw = pos, bw
+    kappa: np.ndarray
+    twist: np.ndarray
+    stretch: np.ndarray
 
-    def quad(self, ab, p):
-        """``p . H p`` for the banded Hessian ``ab`` in this layout and ``p`` in dof order."""
-        from der.kernels.banded import matvec
 
-        pb = np.empty_like(p)
-        pb[self.pos] = p
-        return float(pb @ matvec(ab, pb))
+class RigidModes:
+    """The infinitesimal rigid motions at a state: an orthonormal basis ``Q`` (4N, k) of
+    translations and rotations ``dx = w x (x - c)``, ``dtheta_j = w . t_j``."""
+
+    def __init__(self, Q):
+        self.Q = Q
 
     @classmethod
-    def with_pairs(cls, n, nodes):
-        """Reverse Cuthill-McKee order of the ring's node graph (stencils: nodes up to 2 apart)
-        with the contact pairs' nodes (M, 4) joined, and the band it needs."""
-        import scipy.sparse as sp
-        from scipy.sparse.csgraph import reverse_cuthill_mckee
+    def at(cls, s):
+        n = s.n
+        B = np.zeros((n, 4, 6))
+        for a in range(3):
+            B[:, a, a] = 1.0
+        x, y, z = (s.x - s.x.mean(0)).T
+        B[:, 1, 3], B[:, 2, 3] = -z, y  # e_x x (x - c)
+        B[:, 0, 4], B[:, 2, 4] = z, -x  # e_y x (x - c)
+        B[:, 0, 5], B[:, 1, 5] = -y, x  # e_z x (x - c)
+        B[:, 3, 3:] = s.t
+        Q, _ = np.linalg.qr(B.reshape(4 * n, 6))
+        return cls(Q)
 
-        i = np.arange(n)
-        a, b = np.triu_indices(4, 1)
-        rows = np.concatenate([i, i, nodes[:, a].ravel()])
-        cols = np.concatenate([(i + 1) % n, (i + 2) % n, nodes[:, b].ravel()])
-        g = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n)).tocsr()
-        order = reverse_cuthill_mckee((g + g.T).tocsr(), symmetric_mode=True)
-        node_pos = np.empty(n, np.int64)
-        node_pos[order] = np.arange(n)
-        pos = (4 * node_pos[:, None] + np.arange(4)[None, :]).ravel()
-        idx = pos[(4 * ((i[:, None] - 1) % n) + np.arange(11)[None, :]) % (4 * n)]
-        bw = int((idx.max(1) - idx.min(1)).max())
-        if len(nodes):
-            qp = pos[(4 * nodes[:, :, None] + np.arange(3)[None, None, :]).reshape(len(nodes), -1)]
-            bw = max(bw, int((qp.max(1) - qp.min(1)).max()))
-        return cls(pos, bw)
+    def project(self, v):
+        """``v`` with its rigid-motion part removed: ``v - Q (Q^T v)``."""
+        return v - self.Q @ (self.Q.T @ v)
 
 
 class RodModel:
     """The energy of a built ring (:class:`der.model.ring.Ring`) as a function of a RodState.
 
-    ``rest`` arrays may be replaced (``set_rest``) for continuation in a natural curvature.
+    A value: nothing is assigned after construction. A model at another rest state (a
+    continuation in a natural curvature), with another stretching stiffness (the Newton
+    homotopy), other arrays (a section or material key) or with self-contact is a new model,
+    sharing the ring and its :class:`Stencils` (:meth:`with_rest`, :meth:`with_ea_scale`,
+    :meth:`with_arrays`, :meth:`with_contact`).
+
+    ``terms`` (of :meth:`energy`, :meth:`energy_grad`, :meth:`local_hessians`) picks the strains
+    that enter the quadratic law, from :data:`TERMS`: the energy with the other strains held at
+    rest (their stiffness rows and columns set aside). At rigid joints whose rotation turns the
+    section the stiffness couples bending and twist, so ``bend`` plus ``twist`` is the total
+    less the coupling; :meth:`energy_parts` splits the coupling evenly instead.
     """
 
-    def __init__(self, ring):
-        self.ring = ring
-        self.n = ring.n_nodes
-        self.lbar, self.vlen = ring.lbar, ring.vlen
-        self.kbar, self.mbar = ring.kbar.copy(), ring.mbar.copy()
-        self.S, self.ea = ring.S, ring.ea
-        node_pos = folded_order(self.n)
-        self.pos = (4 * node_pos[:, None] + np.arange(4)[None, :]).ravel()
-        self.bw = self._bandwidth()
-        self._csr_index = None
-        self.contact = None  # self-contact barrier (terms(x, want_hess), energy(x)) or None
+    def __init__(self, ring, *, rest=None, ea=None, lbar=None, vlen=None, contact=None,
+                 stencils=None):
+        init = object.__setattr__
+        rest = ring.rest if rest is None else rest
+        init(self, "ring", ring)
+        init(self, "n", ring.n_nodes)
+        init(self, "rest", rest)
+        init(self, "lbar", ring.lbar if lbar is None else np.ascontiguousarray(lbar))
+        init(self, "vlen", ring.vlen if vlen is None else np.ascontiguousarray(vlen))
+        init(self, "ea", ring.ea if ea is None else np.ascontiguousarray(ea))
+        init(self, "contact", contact)  # self-contact barrier (terms(x, want_hess), energy(x))
+        init(self, "stencils", Stencils.of_ring(self.n) if stencils is None else stencils)
 
-    def _bandwidth(self):
-        n, nd = self.n, 4 * self.n
-        idx = self.pos[(4 * ((np.arange(n)[:, None] - 1) % n) + np.arange(11)[None, :]) % nd]
-        return int((idx.max(1) - idx.min(1)).max())
+    def __setattr__(self, name, value):
+        raise AttributeError(f"RodModel is a value: {name} cannot be assigned (make a new model "
+                             "with with_rest, with_ea_scale, with_arrays or with_contact)")
 
-    def set_rest(self, kbar, mbar):
-        self.kbar, self.mbar = np.ascontiguousarray(kbar), np.ascontiguousarray(mbar)
+    def _new(self, **kw):
+        args = dict(rest=self.rest, ea=self.ea, lbar=self.lbar, vlen=self.vlen,
+                    contact=self.contact, stencils=self.stencils)
+        args.update(kw)
+        return RodModel(self.ring, **args)
 
-    def _args(self, s):
-        return (s.x, s.theta, s.u, s.mref, self.lbar, self.kbar, self.mbar, self.S, self.ea)
+    def with_rest(self, rest):
+        """The model at the rest state ``rest`` (a :class:`der.model.rest.RestState`)."""
+        return self._new(rest=rest)
 
-    def energy(self, s) -> float:
-        es, eb, et, _, _ = K.energy_terms(*self._args(s))
-        if self.contact is None:
+    def with_ea_scale(self, f):
+        """The model with its stretching stiffness scaled by ``f``."""
+        return self._new(ea=self.ea * f)
+
+    def with_arrays(self, lbar, vlen, rest, ea):
+        """The model with another rest geometry and stiffness on the same mesh."""
+        if len(lbar) != self.n:
+            raise ValueError("with_arrays: the node count differs")
+        return self._new(lbar=lbar, vlen=vlen, rest=rest, ea=ea)
+
+    def with_contact(self, contact):
+        """The model with the self-contact barrier ``contact`` (or None)."""
+        return self._new(contact=contact)
+
+    # ---------------------------------------------------------------- rest state and layout
+    @property
+    def kbar(self):
+        return self.rest.kbar
+
+    @property
+    def mbar(self):
+        return self.rest.mbar
+
+    @property
+    def S(self):
+        return self.rest.S
+
+    @property
+    def pos(self):
+        """The folded dof order of the banded Hessian (pos[k] = row of dof k)."""
+        return self.stencils.layout.pos
+
+    @property
+    def bw(self):
+        return self.stencils.layout.bw
+
+    @property
+    def layout(self):
+        return self.stencils.layout
+
+    # ---------------------------------------------------------------- energy
+    def _args(self, s, terms=None):
+        S, ea = self.S, self.ea
+        if terms is not None:
+            bad = set(terms) - set(TERMS)
+            if bad:
+                raise ValueError(f"terms: unknown {sorted(bad)} (known: {', '.join(TERMS)})")
+            sel = np.array([*(["bend" in terms] * 2), "twist" in terms], dtype=float)
+            S = np.ascontiguousarray(S * np.outer(sel, sel)[None])
+            ea = ea if "stretch" in terms else np.zeros_like(ea)
+        return (s.x, s.theta, s.u, s.mref, self.lbar, self.kbar, self.mbar, S, ea)
+
+    def _with_contact(self, terms):
+        return self.contact is not None and (terms is None or "contact" in terms)
+
+    def energy(self, s, terms=None) -> float:
+        es, eb, et, _, _ = K.energy_terms(*self._args(s, terms))
+        if not self._with_contact(terms):
             return es + eb + et
         return es + eb + et + self.contact.energy(s.x)
 
@@ -190,20 +256,37 @@ class RodModel:
         """(stretch, bend, twist) energies and per-vertex / per-edge densities."""
         return K.energy_terms(*self._args(s))
 
-    def energy_grad(self, s):
-        E, g, _, _ = K.energy_grad_hess(*self._args(s), False)
-        if self.contact is not None:
+    def energy_grad(self, s, terms=None):
+        E, g, _, _ = K.energy_grad_hess(*self._args(s, terms), False)
+        if self._with_contact(terms):
             E = self._add_contact(s, E, g)[0]
         return E, g
 
-    def local_hessians(self, s):
+    def local_hessians(self, s, terms=None):
         """(E, g, hv, hs): energy and gradient (with contact) and the rod's local Hessians (the
         contact's blocks come from :meth:`contact_blocks`; :meth:`hessian` joins them)."""
-        E, g, hv, hs = K.energy_grad_hess(*self._args(s), True)
-        if self.contact is not None:
+        E, g, hv, hs = K.energy_grad_hess(*self._args(s, terms), True)
+        if self._with_contact(terms):
             E = self._add_contact(s, E, g)[0]
         return E, g, hv, hs
 
+    def strains(self, s) -> Strains:
+        """The discrete strains of state ``s`` (the energy's own definitions)."""
+        from der.kernels.reference import vertex_strains
+
+        t, le, d1, d2 = K.material_frames(s.x, s.theta, s.u)
+        kappa, twist = vertex_strains(t, d1, d2, s.theta, s.mref)
+        return Strains(kappa, twist, le / self.lbar - 1.0)
+
+    def moments(self, s):
+        """(N, 3) the moments ``S r`` conjugate to each vertex's strains away from rest, ``r =
+        (kappa_1 - kbar_1, kappa_2 - kbar_2, twist - mbar)``: bending moments and the twisting
+        moment (integrated measures, over G J / L)."""
+        st = self.strains(s)
+        r = np.column_stack([st.kappa - self.kbar, st.twist - self.mbar])
+        return np.einsum("iab,ib->ia", self.S, r)
+
+    # ---------------------------------------------------------------- Hessian
     def contact_blocks(self, s):
         """Hessian blocks (M, 12, 12) of the active contact pairs on their nodes (M, 4); None
         without contact or without an active pair."""
@@ -214,64 +297,30 @@ class RodModel:
 
     def hessian(self, s, hv, hs):
         """(ab, layout): the banded Hessian with the contact blocks and its dof layout (the
-        model itself, ``pos`` and ``bw``, when no contact pair is active: exactly
-        :meth:`banded`; else a :class:`BandLayout` from the pairs)."""
+        folded :attr:`layout` when no contact pair is active: exactly :meth:`banded`; else a
+        :class:`BandLayout` from the pairs)."""
         blocks = self.contact_blocks(s)
         if blocks is None:
-            return self.banded(hv, hs), self
-        from der.kernels.banded import scatter_position_blocks
-
-        H, nodes = blocks
-        lay = BandLayout.with_pairs(self.n, nodes)
-        ab = np.zeros((lay.bw + 1, 4 * self.n), order="F")
-        K.scatter_banded(hv, hs, lay.pos, lay.bw, ab)
-        scatter_position_blocks(np.ascontiguousarray(H), nodes, lay.pos, lay.bw, ab)
-        return ab, lay
+            return self.banded(hv, hs), self.layout
+        lay = BandLayout.with_pairs(self.stencils, blocks[1])
+        return assembly.banded(self.stencils, hv, hs, lay, blocks), lay
 
     def banded(self, hv, hs):
         """Upper banded storage (bw + 1, 4N) of the permuted Hessian from local Hessians."""
-        ab = np.zeros((self.bw + 1, 4 * self.n), order="F")  # LAPACK's layout: no copy there
-        K.scatter_banded(hv, hs, self.pos, self.bw, ab)
-        return ab
+        return assembly.banded(self.stencils, hv, hs)
 
     def quad(self, ab, p):
         """``p . H p`` for the banded Hessian ``ab`` (:meth:`banded`) and ``p`` in dof order."""
-        from der.kernels.banded import matvec
-
-        pb = np.empty_like(p)
-        pb[self.pos] = p
-        return float(pb @ matvec(ab, pb))
+        return self.layout.quad(ab, p)
 
     def csr(self, hv, hs):
         """The Hessian as a scipy CSR matrix in the natural dof order."""
-        import scipy.sparse as sp
+        return assembly.csr(self.stencils, hv, hs)
 
-        if self._csr_index is None:
-            n, nd = self.n, 4 * self.n
-            vi = (4 * ((np.arange(n)[:, None] - 1) % n) + np.arange(11)[None, :]) % nd
-            r1 = np.repeat(vi, 11, axis=1).ravel()
-            c1 = np.tile(vi, (1, 11)).ravel()
-            si = 4 * ((np.arange(n)[:, None] + np.arange(6)[None, :] // 3) % n) + np.arange(6) % 3
-            r2 = np.repeat(si, 6, axis=1).ravel()
-            c2 = np.tile(si, (1, 6)).ravel()
-            self._csr_index = (np.concatenate([r1, r2]), np.concatenate([c1, c2]))
-        r, c = self._csr_index
-        vals = np.concatenate([hv.ravel(), hs.ravel()])
-        nd = 4 * self.n
-        return sp.coo_matrix((vals, (r, c)), shape=(nd, nd)).tocsr()
+    def rigid(self, s) -> RigidModes:
+        """The rigid modes at state ``s``."""
+        return RigidModes.at(s)
 
     def rigid_modes(self, s) -> np.ndarray:
-        """Orthonormal basis (4N, 6) of the infinitesimal rigid motions at state ``s``:
-        translations, and rotations ``dx = w x x``, ``dtheta_j = w . t_j``."""
-        n = self.n
-        B = np.zeros((n, 4, 6))
-        for a in range(3):
-            B[:, a, a] = 1.0
-        x, y, z = (s.x - s.x.mean(0)).T
-        B[:, 1, 3], B[:, 2, 3] = -z, y  # e_x x (x - c)
-        B[:, 0, 4], B[:, 2, 4] = z, -x  # e_y x (x - c)
-        B[:, 0, 5], B[:, 1, 5] = -y, x  # e_z x (x - c)
-        B[:, 3, 3:] = s.t
-        B = B.reshape(4 * n, 6)
-        Q, _ = np.linalg.qr(B)
-        return Q
+        """Orthonormal basis (4N, 6) of the infinitesimal rigid motions at state ``s``."""
+        return RigidModes.at(s).Q

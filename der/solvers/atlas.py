@@ -325,7 +325,6 @@ def search_paths(atlas: Atlas):
     followed branches), on the search mesh."""
     from der.analysis.stability import stability
     from der.solvers.deflation import deflated_newton
-    from der.solvers.multilevel import build
     from der.solvers.paths import trace_parameter_path
 
     sc, spec = atlas.cscene, atlas.spec
@@ -337,8 +336,7 @@ def search_paths(atlas: Atlas):
         rep.note = "the scene's natural curvature is 0: no path to follow"
         return "done"
     stop = spec.path_to or 2 * target
-    ring_p, model_p = build(sc)  # the continuation moves its model's rest state
-    segments = trace_parameter_path(sc, ring_p, model_p, param, 0.0, stop,
+    segments = trace_parameter_path(sc, atlas.cring, atlas.cmodel, param, 0.0, stop,
                                     time_budget_s=max(1.0, 0.5 * atlas.left()))
     rep.planned = rep.runs = len(segments)
     rep.failed = sum(1 for s in segments if s.status not in ("completed", "returned"))
@@ -412,22 +410,19 @@ def site_name(pair) -> str:
 def bend_from(atlas: Atlas, st: AtlasState, pair, direction):
     """One bending path from the atlas state ``st`` (on the search mesh) with the loads at the
     sites ``pair``; releases its zero-moment points and folds. Returns the PathResult or None."""
-    from der.solvers.continuation import Continuation, Problem
-    from der.solvers.paths import make_loads
+    from der.solvers.continuation import Continuation, Loads, Problem, StepControl
 
     s0 = atlas.to_coarse(st)
     if s0 is None:
         return None
-    ring, model, sc = atlas.cring, atlas.cmodel, atlas.cscene
+    ring, model = atlas.cring, atlas.cmodel
     edges = tuple(site_edge(ring, s) for s in pair)
-    pr = Problem(ring, model, "bending", (sc.curvature.out_of_plane, sc.curvature.in_plane),
-                 loads=make_loads(ring, s0, edges))
-    cont = Continuation(pr, stability=None)
+    cont = Continuation(Problem.bending(model, Loads.at(s0, edges)), stability=None)
     bs = atlas.scene.bending
-    ds, ds_min, ds_max = (bs.ds, bs.ds_min, bs.ds_max) if bs else (0.02, 1e-6, 0.1)
-    return cont.run(s0, 0.0, direction * 2 * math.pi, ds=ds, ds_min=ds_min, ds_max=ds_max,
-                    max_points=atlas.spec.max_points, direction=float(direction),
-                    time_budget_s=max(1.0, atlas.left()))
+    steps = (StepControl(ds=bs.ds, ds_min=bs.ds_min, ds_max=bs.ds_max) if bs
+             else StepControl(ds=0.02, ds_min=1e-6, ds_max=0.1))
+    return cont.run(s0, 0.0, direction * 2 * math.pi, steps, max_points=atlas.spec.max_points,
+                    direction=float(direction), time_budget_s=max(1.0, atlas.left()))
 
 
 def _releases(points):

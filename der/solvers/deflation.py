@@ -56,37 +56,33 @@ def deflation(x, known, power=2.0, shift=1.0):
 
 
 def _newton_step(model, s, g):
-    """The plain Newton step in the pinned gauge of :func:`der.solvers.newton.pin_gauge`
+    """The plain Newton step in the pinned gauge of :func:`der.model.assembly.pin_gauge`
     (springs on the six rigid motions), by banded LU (the Hessian may be indefinite), its
-    rigid part projected out."""
+    rigid part projected out. Returns (step, rigid modes)."""
     from scipy.linalg import solve_banded
 
-    from der.solvers.newton import pin_gauge
+    from der.model.assembly import pin_gauge
 
     _, _, hv, hs = model.local_hessians(s)
     ab = np.array(model.banded(hv, hs), order="F")
-    pin_gauge(model, s, ab)
+    pin_gauge(model.layout, s.t[0], ab)
     bw, n = model.bw, ab.shape[1]
     full = np.zeros((2 * bw + 1, n))
     full[: bw + 1] = ab
     for k in range(1, bw + 1):
         full[bw + k, : n - k] = ab[bw - k, k:]
-    rhs = np.empty_like(g)
-    rhs[model.pos] = -g
     with np.errstate(all="ignore"):
         try:
-            y = solve_banded((bw, bw), full, rhs, check_finite=False)
+            y = solve_banded((bw, bw), full, model.layout.to_band(-g), check_finite=False)
         except (ValueError, np.linalg.LinAlgError):
             return np.full_like(g, np.nan), None
-    p = y[model.pos]
-    Q = model.rigid_modes(s)
-    return p - Q @ (Q.T @ p), Q
+    modes = model.rigid(s)
+    return modes.project(model.layout.from_band(y)), modes
 
 
 def _residual(model, s, known, power, shift):
     E, g = model.energy_grad(s)
-    Q = model.rigid_modes(s)
-    g = g - Q @ (Q.T @ g)
+    g = model.rigid(s).project(g)
     m, dlog = deflation(s.x, known, power, shift) if known else (1.0, None)
     return E, g, m, dlog
 

@@ -38,12 +38,11 @@ def model_of(scene, ring):
     """The :class:`der.model.rod.RodModel` of ``ring`` with ``scene``'s contact, if any."""
     from der.model.rod import RodModel
 
-    model = RodModel(ring)
-    if scene.contact is not None:
-        from der.analysis.contact import ContactModel
+    if scene.contact is None:
+        return RodModel(ring)
+    from der.analysis.contact import ContactModel
 
-        model.contact = ContactModel.from_ring(ring, scene.contact)
-    return model
+    return RodModel(ring, contact=ContactModel.from_ring(ring, scene.contact))
 
 
 def relax_scene(scene, ring=None, model=None, start=None):

@@ -33,6 +33,8 @@ import numpy as np
 from scipy.linalg import LinAlgError
 from scipy.linalg.lapack import dpbtrf, dpbtrs
 
+from der.model.assembly import pin_gauge
+
 
 @dataclass
 class RelaxResult:
@@ -53,8 +55,6 @@ class RelaxResult:
     stages: list = field(default_factory=list)   # (EA factor, iterations, status) per stage
 
 
-_MODE = 1
-_F = 2.0
 THETA_WEIGHT = 1e-2  # metric weight of a twist dof per unit length, relative to a position dof
 
 
@@ -84,32 +84,11 @@ def factor(ab, tau_rel=0.0, shift_floor=0.0, max_tries=60, metric=None):
     raise LinAlgError("no positive definite shift found")
 
 
-def pin_gauge(model, s, ab):
-    """Add to the banded Hessian ``ab`` a stiff spring on the six rigid-body motions: node 0's
-    position, node 1's motion normal to edge 0, and edge 0's twist angle (the local gauge of the
-    continuation). Energy is invariant under rigid motions, so at an equilibrium the Hessian is
-    singular along them, and away from one its rotational part is indefinite by about the
-    gradient times the ring's size: either would make Cholesky fail or need a shift that damps
-    every Newton step. Steps are projected off the rigid modes anyway."""
-    k = float(np.abs(ab[-1]).max())
-    bw, pos = model.bw, model.pos
-    t0 = s.t[0]
-    for a in range(4):
-        ab[bw, pos[a]] += k
-    P = k * (np.eye(3) - np.outer(t0, t0))
-    for a in range(3):
-        for b in range(3):
-            i, j = pos[4 + a], pos[4 + b]
-            if i <= j:
-                ab[bw + i - j, j] += P[a, b]
-
-
-def _solve(model, c, g):
-    """Solve with the permuted banded factor ``c`` a system in the natural dof order."""
-    rhs = np.empty_like(g)
-    rhs[model.pos] = g
-    y, _ = dpbtrs(c, rhs, lower=0, overwrite_b=1)
-    return y[model.pos]
+def _solve(layout, c, g):
+    """Solve with the factor ``c`` of a banded matrix in ``layout`` a system in the natural dof
+    order."""
+    y, _ = dpbtrs(c, layout.to_band(g), lower=0, overwrite_b=1)
+    return layout.from_band(y)
 
 
 def lowest_mode(model, state):
@@ -155,7 +134,6 @@ def stage_budgets(max_iter, n_early):
 
 def _relax(model, state, tol, max_iter, escape_saddles, homotopy, time_budget_s):
     t0 = time.perf_counter()
-    ea = model.ea
     s = state
     hist = []
     total = 0
@@ -163,22 +141,19 @@ def _relax(model, state, tol, max_iter, escape_saddles, homotopy, time_budget_s)
     stages = []
     factors = tuple(homotopy)
     budgets = stage_budgets(max_iter, len(factors))
-    try:
-        for f, budget in zip(factors + (1.0,), budgets + [None]):
-            model.ea = ea * f
-            last = f == 1.0 and budget is None
-            budget = max_iter - total if last else budget
-            r = _newton(model, s, tol if last else max(1e-6, tol), budget,
-                        escape_saddles and last, t0 + time_budget_s)
-            total += r.iterations
-            escapes += r.escapes
-            hist += r.history
-            stages.append((f, r.iterations, r.status))
-            s = r.state
-            if not r.converged and (last or r.status != "max_iter"):
-                break
-    finally:
-        model.ea = ea
+    for f, budget in zip(factors + (1.0,), budgets + [None]):
+        last = f == 1.0 and budget is None
+        budget = max_iter - total if last else budget
+        r = _newton(model if f == 1.0 else model.with_ea_scale(f), s,
+                    tol if last else max(1e-6, tol), budget, escape_saddles and last,
+                    t0 + time_budget_s)
+        total += r.iterations
+        escapes += r.escapes
+        hist += r.history
+        stages.append((f, r.iterations, r.status))
+        s = r.state
+        if not r.converged and (last or r.status != "max_iter"):
+            break
     if r.status == "max_iter":
         parts = ", ".join(f"{it} at EA x {f:g}" for f, it, _ in stages)
         r.message = (f"{total} iterations in all ({parts}), max_iter {max_iter}; "
@@ -190,6 +165,28 @@ def _relax(model, state, tol, max_iter, escape_saddles, homotopy, time_budget_s)
     return r
 
 
+@dataclass
+class _Walk:
+    """The iterate of :func:`_newton` and what it carries from one iteration to the next."""
+
+    s: object
+    E: float
+    g: np.ndarray
+    tol: float
+    lam: float = 0.0     # the Levenberg-Marquardt shift
+    lam_pd: float = 0.0  # a shift the Hessian was last seen to need to be positive definite
+    it: int = 0
+    escapes: int = 0
+    last_step: float = np.inf  # max |dq| of the last accepted step (x / L and theta)
+    at_floor: int = 0          # iterations taken with the gradient below the round-off floor
+    hist: list = field(default_factory=list)
+
+    def result(self, converged, status, message, gn, tol_used=None):
+        return RelaxResult(self.s, converged, status, message, self.it, self.E, gn,
+                           self.escapes, 0.0, self.hist,
+                           tol_used=self.tol if tol_used is None else tol_used)
+
+
 def _newton(model, s, tol, max_iter, escape_saddles, deadline, chord_steps=4) -> RelaxResult:
     """Levenberg-Marquardt-damped Newton with a second-order correction.
 
@@ -198,122 +195,126 @@ def _newton(model, s, tol, max_iter, escape_saddles, deadline, chord_steps=4) ->
     they restore the edge lengths that a straight step across a curved valley stretches, and
     carry the step on along the valley, at the cost of a back-substitution each. Accept if the
     energy falls by at least a tenth of the quadratic model's prediction; adapt ``lam`` by the
-    ratio. ``lam = 0`` near a
-    minimum: quadratic convergence.
+    ratio. ``lam = 0`` near a minimum: quadratic convergence.
     """
-    hist = []
-    escapes = 0
-    lam = 0.0
-    lam_pd = 0.0  # a shift the Hessian was last seen to need to be positive definite
     E, g = model.energy_grad(s)
     if model.contact is not None and not np.isfinite(E):
         return RelaxResult(s, False, "infeasible", "the start touches or passes through itself "
                            "(a contact gap is not positive)", 0, E, np.inf, tol_used=tol)
+    w = _Walk(s, E, g, tol)
     # a mass-like metric: node weight its Voronoi length, edge its length (natural dof order)
     Wn = np.column_stack([np.repeat(model.vlen[:, None], 3, 1),
                           THETA_WEIGHT * model.lbar]).ravel()
-    it = 0
-    last_step = np.inf   # max |dq| of the last accepted step (x / L and theta)
-    at_floor = 0         # iterations taken with the gradient below the round-off floor
-    while it < max_iter:
-        if not np.isfinite(E) or not np.all(np.isfinite(g)):
-            return RelaxResult(s, False, "diverged", "energy or gradient not finite", it, E,
-                               np.inf, escapes, 0.0, hist, tol_used=tol)
-        Q = model.rigid_modes(s)
-        g = g - Q @ (Q.T @ g)
-        gn = float(np.abs(g).max())
-        ab, lay, W, pinned = _assembled(model, s, Wn)
+    while w.it < max_iter:
+        if not np.isfinite(w.E) or not np.all(np.isfinite(w.g)):
+            return w.result(False, "diverged", "energy or gradient not finite", np.inf)
+        modes = model.rigid(w.s)
+        w.g = modes.project(w.g)
+        gn = float(np.abs(w.g).max())
+        ab, lay, W, pinned = _assembled(model, w.s, Wn)
         floor = FLOOR_FACTOR * np.finfo(float).eps * np.abs(ab[-1]).max()
         # below tol; or below the round-off floor once Newton's own steps have become too small
         # to matter (the gradient's round-off lies in the stiff stretching, which moves the
         # state by round-off only; stopping at the floor's first crossing instead leaves the
         # state as far from the equilibrium as the last step, 1e-5 L at 2000 nodes per edge)
-        floor_ok = gn < floor and (last_step < STEP_TOL or at_floor >= FLOOR_ITERATIONS)
+        floor_ok = gn < floor and (w.last_step < STEP_TOL or w.at_floor >= FLOOR_ITERATIONS)
         if gn < tol or floor_ok:
-            try:  # a minimum? Cholesky with a shift that only lifts the rigid-body modes
-                factor(pinned, 0.0, max_tries=1)
-                minimum = True
-            except LinAlgError:
-                minimum = False
-            used = tol if gn < tol else floor
-            if minimum or not escape_saddles:
-                msg = _converged_msg(gn, tol, used, last_step, floor) + (
-                    "" if minimum else " (not a minimum)")
-                return RelaxResult(s, True, "converged", msg, it, E, gn, escapes, 0.0, hist,
-                                   tol_used=used)
-            lam_min, v = lowest_mode(model, s)
-            if lam_min is None:
-                return RelaxResult(s, False, "escape_failed",
-                                   f"a saddle (gradient {gn:.2e}) whose unstable mode could not "
-                                   f"be computed: {v}", it, E, gn, escapes, 0.0, hist,
-                                   tol_used=used)
-            escapes += 1
-            if lam_min >= 0 or escapes > 20:
-                return RelaxResult(s, True, "converged",
-                                   _converged_msg(gn, tol, used, last_step, floor), it, E, gn,
-                                   escapes, 0.0, hist, tol_used=used)
-            s, E, g = _escape(model, s, E, v)
-            lam = 0.0
-            last_step, at_floor = np.inf, 0
+            done = _stationary(model, w, gn, floor, pinned, escape_saddles)
+            if done is not None:
+                return done
             continue
         if time.perf_counter() > deadline:
-            return RelaxResult(s, False, "time_budget", "time budget spent", it, E, gn, escapes,
-                               0.0, hist, tol_used=tol)
+            return w.result(False, "time_budget", "time budget spent", gn)
         if gn < floor:
-            at_floor += 1
-        it += 1
-        for _ in range(40):
-            c = cholesky(pinned) if lam == 0.0 else None  # a pure Newton step in the gauge
-            if c is None:
-                c, lam, fails = factor(ab, max(lam, lam_pd), shift_floor=1e-12, metric=W)
-                lam_pd = lam / 2 if fails else 0.0  # the shift needed is in (lam / 10, lam]
-            p = -_solve(lay, c, g)
-            if lam > 0:  # the shift leaves the rigid part of the step arbitrary: remove it
-                p -= Q @ (Q.T @ p)
-            p = _contact_capped(model, s, p)
-            pred = g @ p + 0.5 * lay.quad(ab, p)
-            s2 = s.retracted(p)
-            E2, g2 = model.energy_grad(s2)
-            for _k in range(chord_steps):  # chord corrections with the same factor
-                cc = -_solve(lay, c, g2 - Q @ (Q.T @ g2))
-                if model.contact is not None and _contact_capped(model, s2, cc) is not cc:
-                    break  # a chord step that would reach a contact: not taken
-                s3 = s2.retracted(cc)
-                E3, g3 = model.energy_grad(s3)
-                if not (E3 < E2 - 1e-12 * abs(E2)):
-                    break
-                s2, E2, g2 = s3, E3, g3
-            rho = (E2 - E) / pred if pred < 0 else -1.0
-            if np.isfinite(E2) and rho > 0.1:
-                break
-            noise = 100 * np.finfo(float).eps * max(abs(E), 1.0)
-            if np.isfinite(E2) and -pred < noise and E2 - E < noise:
-                # the step's energy change is below round-off: judge it by the gradient
-                g2p = g2 - Q @ (Q.T @ g2)
-                if np.abs(g2p).max() < 0.5 * gn:
-                    rho = 1.0
-                    break
-            lam = 1e-6 if lam == 0.0 else lam * 10.0
-        else:
+            w.at_floor += 1
+        w.it += 1
+        step = _damped_step(model, w, ab, lay, W, pinned, modes, gn, chord_steps)
+        if step is None:
             if gn < 10 * max(tol, floor):
                 used = 10 * max(tol, floor)
-                return RelaxResult(s, True, "converged",
-                                   f"gradient {gn:.2e} at the round-off floor: no step lowers "
-                                   f"it further (tol {tol:.1e} loosened to {used:.1e})",
-                                   it, E, gn, escapes, 0.0, hist, tol_used=used)
-            return RelaxResult(s, False, "stalled", f"no acceptable step (gradient {gn:.2e})",
-                               it, E, gn, escapes, 0.0, hist, tol_used=tol)
-        hist.append((E, gn, lam, rho))
-        last_step = _step_size(model, s, s2)
-        s, E, g = s2, E2, g2
+                return w.result(True, "converged", f"gradient {gn:.2e} at the round-off floor: "
+                                f"no step lowers it further (tol {tol:.1e} loosened to "
+                                f"{used:.1e})", gn, used)
+            return w.result(False, "stalled", f"no acceptable step (gradient {gn:.2e})", gn)
+        s2, E2, g2, rho = step
+        w.hist.append((w.E, gn, w.lam, rho))
+        w.last_step = _step_size(model, w.s, s2)
+        w.s, w.E, w.g = s2, E2, g2
         # good steps let the damping fall fast, so the last iterations are pure Newton
-        if abs(rho - 1.0) < 0.1:  # the quadratic model is right: take pure Newton steps
-            lam = 0.0
-        lam = 0.0 if lam < 1e-4 else (lam / 100 if rho > 0.75 else (lam / 4 if rho > 0.5 else lam))
-    Q = model.rigid_modes(s)
-    gn = float(np.abs(g - Q @ (Q.T @ g)).max())
-    return RelaxResult(s, False, "max_iter", f"{max_iter} iterations, gradient {gn:.2e}",
-                       it, E, gn, escapes, 0.0, hist, tol_used=tol)
+        lam = 0.0 if abs(rho - 1.0) < 0.1 else w.lam  # the quadratic model is right
+        w.lam = 0.0 if lam < 1e-4 else (lam / 100 if rho > 0.75 else (lam / 4 if rho > 0.5
+                                                                       else lam))
+    gn = float(np.abs(model.rigid(w.s).project(w.g)).max())
+    return w.result(False, "max_iter", f"{max_iter} iterations, gradient {gn:.2e}", gn)
+
+
+def _stationary(model, w, gn, floor, pinned, escape_saddles):
+    """At a point that meets the gradient test: the result if it is a minimum (or saddles are
+    not escaped), else step off the saddle along its unstable mode (None: iterate on)."""
+    try:  # a minimum? Cholesky with a shift that only lifts the rigid-body modes
+        factor(pinned, 0.0, max_tries=1)
+        minimum = True
+    except LinAlgError:
+        minimum = False
+    used = w.tol if gn < w.tol else floor
+    if minimum or not escape_saddles:
+        msg = _converged_msg(gn, w.tol, used, w.last_step, floor) + (
+            "" if minimum else " (not a minimum)")
+        return w.result(True, "converged", msg, gn, used)
+    lam_min, v = lowest_mode(model, w.s)
+    if lam_min is None:
+        return w.result(False, "escape_failed", f"a saddle (gradient {gn:.2e}) whose unstable "
+                        f"mode could not be computed: {v}", gn, used)
+    w.escapes += 1
+    if lam_min >= 0 or w.escapes > 20:
+        return w.result(True, "converged", _converged_msg(gn, w.tol, used, w.last_step, floor),
+                        gn, used)
+    w.s, w.E, w.g = _escape(model, w.s, w.E, v)
+    w.lam = 0.0
+    w.last_step, w.at_floor = np.inf, 0
+    return None
+
+
+def _damped_step(model, w, ab, lay, W, pinned, modes, gn, chord_steps):
+    """The accepted Newton step from ``w``, raising the shift ``w.lam`` until one lowers the
+    energy by a fair share of the prediction: (state, E, g, rho), or None."""
+    s, E, g = w.s, w.E, w.g
+    for _ in range(40):
+        c = cholesky(pinned) if w.lam == 0.0 else None  # a pure Newton step in the gauge
+        if c is None:
+            c, w.lam, fails = factor(ab, max(w.lam, w.lam_pd), shift_floor=1e-12, metric=W)
+            w.lam_pd = w.lam / 2 if fails else 0.0  # the shift needed is in (lam / 10, lam]
+        p = -_solve(lay, c, g)
+        if w.lam > 0:  # the shift leaves the rigid part of the step arbitrary: remove it
+            p = modes.project(p)
+        p = _contact_capped(model, s, p)
+        pred = g @ p + 0.5 * lay.quad(ab, p)
+        s2, E2, g2 = _chords(model, s.retracted(p), lay, c, modes, chord_steps)
+        rho = (E2 - E) / pred if pred < 0 else -1.0
+        if np.isfinite(E2) and rho > 0.1:
+            return s2, E2, g2, rho
+        noise = 100 * np.finfo(float).eps * max(abs(E), 1.0)
+        if np.isfinite(E2) and -pred < noise and E2 - E < noise:
+            # the step's energy change is below round-off: judge it by the gradient
+            if np.abs(modes.project(g2)).max() < 0.5 * gn:
+                return s2, E2, g2, 1.0
+        w.lam = 1e-6 if w.lam == 0.0 else w.lam * 10.0
+    return None
+
+
+def _chords(model, s2, lay, c, modes, chord_steps):
+    """Chord corrections from ``s2`` with the same factor ``c`` while they lower the energy."""
+    E2, g2 = model.energy_grad(s2)
+    for _k in range(chord_steps):
+        cc = -_solve(lay, c, modes.project(g2))
+        if model.contact is not None and _contact_capped(model, s2, cc) is not cc:
+            break  # a chord step that would reach a contact: not taken
+        s3 = s2.retracted(cc)
+        E3, g3 = model.energy_grad(s3)
+        if not (E3 < E2 - 1e-12 * abs(E2)):
+            break
+        s2, E2, g2 = s3, E3, g3
+    return s2, E2, g2
 
 
 FLOOR_FACTOR = 8       # the gradient's round-off floor: FLOOR_FACTOR eps max_i H_ii
@@ -323,15 +324,14 @@ FLOOR_ITERATIONS = 8   # ... or after this many iterations at the floor
 
 def _assembled(model, s, Wn):
     """The banded Hessian at ``s`` and its layout (the model's folded order, or with active
-    contact pairs their :class:`der.model.rod.BandLayout`), the metric ``Wn`` (natural dof
-    order) in that layout, and a copy with the gauge pinned (:func:`pin_gauge`)."""
+    contact pairs their :class:`der.model.assembly.BandLayout`), the metric ``Wn`` (natural dof
+    order) in that layout, and a copy with the gauge pinned
+    (:func:`der.model.assembly.pin_gauge`)."""
     _, _, hv, hs = model.local_hessians(s)
     ab, lay = model.hessian(s, hv, hs)
-    W = np.empty(Wn.size)
-    W[lay.pos] = Wn
     pinned = np.array(ab, order="F")
-    pin_gauge(lay, s, pinned)
-    return ab, lay, W, pinned
+    pin_gauge(lay, s.t[0], pinned)
+    return ab, lay, lay.to_band(Wn), pinned
 
 
 CONTACT_STEP_SHARE = 0.9  # a step reaching a contact is cut to this share of the way there

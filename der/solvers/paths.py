@@ -1,4 +1,4 @@
-"""The two path studies of the paper, built on :mod:`der.solvers.continuation`.
+"""The path studies, built on :mod:`der.solvers.continuation`.
 
 - :func:`trace_parameter_path`: equilibria against a natural curvature (``curvature.out_of_plane``
   or ``curvature.in_plane``), from the flat ring at 0, with stability at every point, folds and
@@ -6,6 +6,8 @@
 - :func:`trace_bending_path`: equilibria against the bending angle Theta. The loads are first
   applied at Theta = 0 while the natural curvature grows from 0 to the scene's value (the flat
   ring is the equilibrium at 0), then Theta runs over the range.
+- :func:`trace_model_path`: equilibria against a section, material or ring key, the ring
+  rebuilt at each value, from the scene relaxed at the start value.
 """
 from __future__ import annotations
 
@@ -13,20 +15,20 @@ import math
 
 import numpy as np
 
-from der.solvers.continuation import Continuation, Loads, Problem, switch_branch
+from der.solvers.continuation import (CURVATURE_PARAMS, Continuation, Loads, PathResult, Problem,
+                                      StepControl, switch_branch)
 from der.solvers.start import flat_state
 
-CURVATURE_PARAMS = ("curvature.out_of_plane", "curvature.in_plane")
 
-
-def _stability_fn(model, n_eigs, constraints_of=None, n_rigid=6):
-    """Stability of path points: each call starts its shift search at the lowest eigenvalue of
-    the call before (the path's eigenvalues move little from point to point)."""
+def _stability_fn(n_eigs, constraints_of=None, n_rigid=6):
+    """Stability of path points, ``fn(model, state, lam)``: each call starts its shift search at
+    the lowest eigenvalue of the call before (the path's eigenvalues move little from point to
+    point). ``constraints_of(state, lam)``: the constraint rows the Hessian is restricted to."""
     from der.analysis.stability import stability
 
     last = [None]
 
-    def fn(state, lam):
+    def fn(model, state, lam):
         cons = constraints_of(state, lam) if constraints_of else None
         k = n_eigs
         while True:
@@ -57,43 +59,37 @@ def trace_parameter_path(scene, ring, model, param, start, stop, ds=0.01, ds_min
     coarse = (_under_resolved(ring, param, curv, max(abs(start), abs(stop)))
               if check_resolution else None)
     if coarse is not None:
-        from der.solvers.continuation import PathResult
-
         return [PathResult([], "under_resolved", coarse, param=param)]
-    pr = Problem(ring, model, param, curv)
-    cont = Continuation(pr, stability=_stability_fn(model, 4) if stability else None)
+    pr = Problem.curvature(model, param, curv)
+    cont = Continuation(pr, stability=_stability_fn(4) if stability else None)
+    steps = StepControl(ds=ds, ds_min=ds_min, ds_max=ds_max)
     state = flat_state(ring)
-    pr.set(0.0)
-    g = model.energy_grad(state)[1]
-    Q = model.rigid_modes(state)
-    if np.abs(g - Q @ (Q.T @ g)).max() > 1e-6:
+    start_model = pr.model_at(0.0)
+    g = start_model.energy_grad(state)[1]
+    if np.abs(start_model.rigid(state).project(g)).max() > 1e-6:
         # the flat ring is not an equilibrium at zero curvature (e.g. slots that twist the
         # edges): start from the equilibrium that Newton reaches from it
         from der.solvers.newton import relax
 
-        r = relax(model, state)
+        r = relax(start_model, state)
         if not r.converged:
-            from der.solvers.continuation import PathResult
-
             return [PathResult([], "start_not_equilibrium",
                                "the flat ring is not an equilibrium at zero natural curvature and "
                                f"relaxing it failed: {r.message}", param=param)]
         state = r.state
     if start != 0.0:
         # reach the start by a first continuation from the flat ring (no events recorded)
-        first = cont.run(state, 0.0, start, ds=ds, ds_min=ds_min, ds_max=ds_max, detect=False)
+        first = cont.run(state, 0.0, start, steps, detect=False)
         if not first.completed:
             first.message = f"could not reach the start {start}: {first.message}"
             return [first]
         state = first.points[-1].state
-    main = cont.run(state, start, stop, ds=ds, ds_min=ds_min, ds_max=ds_max,
-                    max_points=max_points, progress=progress, time_budget_s=time_budget_s)
+    run = dict(max_points=max_points, progress=progress, time_budget_s=time_budget_s)
+    main = cont.run(state, start, stop, steps, **run)
     out = [main]
     if switch and stability:
         for bp in _stability_branch_points(main.points):
-            br = switch_branch(cont, bp, stop, ds=ds, ds_min=ds_min, ds_max=ds_max,
-                               max_points=max_points, progress=progress,
-                               time_budget_s=time_budget_s, range_start=start)
+            br = switch_branch(cont, bp, stop, steps, range_start=start, **run)
             if br is not None:
                 out.append(br)
     return out
@@ -105,12 +101,9 @@ def _under_resolved(ring, param, curv, peak):
     None: fewer than MIN_NODES_PER_TURN nodes per turn on a straight edge."""
     from der.scene.parse import MIN_NODES_PER_TURN
 
-    geo = ring.geo
     c = list(curv)
     c[0 if param == "curvature.out_of_plane" else 1] = peak
-    straight = geo["k1c"] == 0.0
-    k = np.hypot(geo["k1i"] * c[1], geo["k2o"] * c[0])[straight]
-    turn = float(np.max(geo["lbar"][straight] * k)) if straight.any() else 0.0
+    turn = ring.geometry.turn_on_straight_edges(*c)
     if turn <= 0.0 or 2 * math.pi / turn >= MIN_NODES_PER_TURN:
         return None
     need = math.ceil(ring.edges_per_side * MIN_NODES_PER_TURN * turn / (2 * math.pi))
@@ -159,49 +152,36 @@ def loaded_edges(ring, spec):
     return tuple(out)
 
 
-def make_loads(ring, state, edges):
-    t = np.array([(state.x[(j + 1) % ring.n_nodes] - state.x[j]) for j in edges])
-    t /= np.linalg.norm(t, axis=1)[:, None]
-    return Loads(edges=edges, t0=t, theta0=np.array([state.theta[j] for j in edges]))
-
-
 def trace_bending_path(scene, ring, model, spec, progress=None, time_budget_s=900.0):
     """Bending continuation as described in the module docstring. Returns (PathResult of the
     curvature ramp under loads, PathResult in Theta, the loaded edges)."""
     edges = loaded_edges(ring, spec)
     s0 = flat_state(ring)
-    loads = make_loads(ring, s0, edges)
+    loads = Loads.at(s0, edges)
     kn, k0 = scene.curvature.out_of_plane, scene.curvature.in_plane
     param = "curvature.out_of_plane" if kn != 0 or k0 == 0 else "curvature.in_plane"
     target = kn if param == "curvature.out_of_plane" else k0
-    pr = Problem(ring, model, param, (0.0, k0) if param.endswith("out_of_plane") else (kn, 0.0),
-                 loads=loads)
-    n_rigid = 3
-
-    def cons(state, lam):
-        return pr.constraints(state, lam)[3:]  # the load rows (translation pins are rigid modes)
-
-    stab = _stability_fn(model, 4, cons, n_rigid)
-    cont = Continuation(pr, stability=None)
-    ramp = cont.run(s0, 0.0, target, ds=0.01, ds_max=0.05, detect=False,
-                    time_budget_s=time_budget_s)
+    pr = Problem.curvature(model, param, (0.0, k0) if param.endswith("out_of_plane")
+                           else (kn, 0.0), loads=loads)
+    ramp = Continuation(pr).run(s0, 0.0, target, StepControl(ds=0.01, ds_max=0.05),
+                                detect=False, time_budget_s=time_budget_s)
     if not ramp.completed:
         ramp.message = f"loading the natural curvature under the loads failed: {ramp.message}"
         return ramp, None, edges
     state = ramp.points[-1].state
-    prb = Problem(ring, model, "bending", (kn, k0), loads=loads)
-    prb.set(spec.start)
-    cont_b = Continuation(prb, stability=stab)
+    prb = Problem.bending(pr.model_at(target), loads)
+    # the loads' rows (translation pins are rigid modes)
+    cont_b = Continuation(prb, stability=_stability_fn(4, prb.load_rows, n_rigid=3))
+    steps = StepControl(ds=spec.ds, ds_min=spec.ds_min, ds_max=spec.ds_max)
     if spec.start != 0.0:
-        first = cont_b.run(state, 0.0, spec.start, ds=spec.ds, ds_min=spec.ds_min,
-                           ds_max=spec.ds_max, detect=False, time_budget_s=time_budget_s)
+        first = cont_b.run(state, 0.0, spec.start, steps, detect=False,
+                           time_budget_s=time_budget_s)
         if not first.completed:
             first.message = f"could not reach the start Theta = {spec.start}: {first.message}"
             return ramp, first, edges
         state = first.points[-1].state
-    bend = cont_b.run(state, spec.start, spec.stop, ds=spec.ds, ds_min=spec.ds_min,
-                      ds_max=spec.ds_max, max_points=spec.max_points, progress=progress,
-                      time_budget_s=time_budget_s)
+    bend = cont_b.run(state, spec.start, spec.stop, steps, max_points=spec.max_points,
+                      progress=progress, time_budget_s=time_budget_s)
     return ramp, bend, edges
 
 
@@ -222,4 +202,52 @@ def bending_extrema(points):
             out.append({"theta": th, "theta_pi": th / math.pi, "U_L_GJ": U,
                         "kind": "minimum" if rising else "maximum",
                         "index": near.index, "stable_free": None, "point": near})
+    return out
+
+
+def trace_model_path(scene, param, start, stop, ds=0.01, ds_min=1e-5, ds_max=0.05,
+                     max_points=2000, stability=True, switch=True, progress=None,
+                     time_budget_s=900.0):
+    """Equilibria of ``scene`` against the model key ``param`` (a section, material or ring
+    key: :class:`der.solvers.continuation.ModelParameter`) from ``start`` to ``stop`` (its
+    units): the scene relaxed at ``start`` as its ``[relax]`` says (the state a ring of that
+    section settles in), then continued with stability, folds and branch points, and the
+    branches that bifurcate where it loses stability followed, as
+    :func:`trace_parameter_path` does. Returns the PathResults (parameter values in the key's
+    units; ``t_lam`` in the dimensionless ``value / scale``)."""
+    from types import SimpleNamespace
+
+    from der.solvers.continuation import ModelParameter
+    from der.solvers.multilevel import build, relax_scene
+
+    first = scene.with_values({param: start})
+    ring, model = build(first)
+    _, _, r = relax_scene(first, ring, model)
+    if not r.converged:
+        return [PathResult([], "start_not_equilibrium", f"relaxing the scene at {param} = "
+                           f"{start:g} failed: {r.message}", param=param)]
+    par = ModelParameter(scene, param, scale=abs(start) if param == "ring.edge_length" else None,
+                         model=model)
+    cont = Continuation(Problem(par), stability=_stability_fn(4) if stability else None)
+    bar = None
+    if progress is not None:
+        def bar(pt):
+            progress(SimpleNamespace(lam=par.value(pt.lam), branch=pt.branch))
+    lo, hi = par.lam(start), par.lam(stop)
+    steps = StepControl(ds=ds, ds_min=ds_min, ds_max=ds_max)
+    run = dict(max_points=max_points, progress=bar, time_budget_s=time_budget_s)
+    out = [cont.run(r.state, lo, hi, steps, direction=1.0 if hi >= lo else -1.0,
+                    switch_at_turns=True, **run)]
+    if switch and stability:
+        for bp in _stability_branch_points(out[0].points):
+            br = switch_branch(cont, bp, hi, steps, **run)
+            if br is not None:
+                out.append(br)
+    for res in out:
+        for p in res.points:
+            p.lam = par.value(p.lam)
+        if res.completed:
+            res.message = f"reached {param} = {stop:g}"
+    if out[0].points and math.isclose(out[0].points[-1].lam, stop, rel_tol=1e-12):
+        out[0].points[-1].lam = stop  # exactly the end asked for, not its round trip
     return out

@@ -31,19 +31,18 @@ def write_state(out, scene, ring, model, state, name, fields=None, loaded_edges=
     return str(path.relative_to(out.path))
 
 
-def write_animation(out, scene, ring, model, frames, name, loaded_edges=(), rest_at=None):
+def write_animation(out, scene, ring, model, frames, name, loaded_edges=(), model_at=None):
     """An animation ``name.pvd`` of ``frames``: (time, state, fields) triples, or (time, state,
     fields, point_data) with extra per-node arrays, with strictly increasing times.
-    ``rest_at(fields)`` sets the model's rest state for a frame (paths in a natural curvature), or
-    None."""
+    ``model_at(fields)``: the model of a frame (along a path, the model at its parameter
+    value), or None for ``model`` throughout."""
     from der.output.frames import frame_from_state
     from der.output.vtk import AnimationWriter
 
     with AnimationWriter(out.path, name=name, strip=scene.output.strip) as w:
         for time, state, fields, *extra in frames:
-            if rest_at is not None:
-                rest_at(fields)
-            fr = frame_from_state(ring, model, state, time, scene.section, fields=fields,
+            m = model if model_at is None else model_at(fields)
+            fr = frame_from_state(ring, m, state, time, scene.section, fields=fields,
                                   loaded_edges=loaded_edges)
             if extra and extra[0]:
                 fr.point_data.update(extra[0])

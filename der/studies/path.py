@@ -49,7 +49,7 @@ class Path(Result):
     status: str
     message: str
     wall_time_s: float = 0.0
-    problem: object = None
+    parameter: object = None  # der.solvers.continuation's parameter: the model at each value
     events: list = field(default_factory=list)
     contact: dict | None = None  # with [contact]: distances along the path (contact_along)
     study = "path"
@@ -83,7 +83,7 @@ class Path(Result):
 
     def table(self) -> dict:
         rows = [(seg, p) for seg, r in enumerate(self.segments) for p in r.points]
-        scale = (self.problem.energy_scale if self.problem is not None
+        scale = (self.parameter.energy_scale if self.parameter is not None
                  else lambda lam: self.ring.energy_scale)  # per point along a section key
         return {
             "param": column([p.lam for _, p in rows]),
@@ -116,10 +116,9 @@ def compute(scene, progress=None, param=None, start=None, stop=None) -> Path:
     override its keys)."""
     import time
 
-    from der.solvers.continuation import Problem
+    from der.solvers.continuation import MODEL_PARAMS, CurvatureParameter, ModelParameter
     from der.solvers.multilevel import build
-    from der.solvers.parameters import MODEL_PARAMS, ModelParameter, trace_model_path
-    from der.solvers.paths import trace_parameter_path
+    from der.solvers.paths import trace_model_path, trace_parameter_path
 
     scene = study_scene(scene, "path", {"path.param": param, "path.from": start,
                                         "path.to": stop})
@@ -130,28 +129,27 @@ def compute(scene, progress=None, param=None, start=None, stop=None) -> Path:
                    "", f"{scene.name} path")
     steps = dict(ds=spec.ds, ds_min=spec.ds_min, ds_max=spec.ds_max,
                  max_points=spec.max_points, stability=spec.stability, progress=bar)
-    parameter = None
     try:
         if spec.param in MODEL_PARAMS:  # the model rebuilt along the path
             results = trace_model_path(scene, spec.param, spec.start, spec.stop, **steps)
-            parameter = ModelParameter(scene, spec.param, scale=1.0)
+            # in the key's own units: the points' parameter values are the key's
+            parameter = ModelParameter(scene, spec.param, scale=1.0, model=model)
         else:
             results = trace_parameter_path(scene, ring, model, spec.param, spec.start,
                                            spec.stop, **steps)
+            parameter = CurvatureParameter(model, spec.param, (scene.curvature.out_of_plane,
+                                                               scene.curvature.in_plane))
     finally:
         bar.close()
     main = results[0]
-    problem = Problem(ring, model, spec.param,
-                      (scene.curvature.out_of_plane, scene.curvature.in_plane),
-                      parameter=parameter)
     events = [Event(p.event, float(p.lam), float(p.energy),
-                    float(p.energy) * problem.energy_scale(p.lam), p.branch)
+                    float(p.energy) * parameter.energy_scale(p.lam), p.branch)
               for r in results for p in r.points if p.event in ("fold", "branch")]
     path = Path(scene=scene, ring=ring, model=model, param=spec.param, start=spec.start,
                 stop=spec.stop, segments=results, status=main.status, message=main.message,
-                wall_time_s=time.perf_counter() - t0, problem=problem, events=events)
+                wall_time_s=time.perf_counter() - t0, parameter=parameter, events=events)
     if model.contact is not None:
-        path.contact, contact_events = contact_along(model, results, problem.energy_scale)
+        path.contact, contact_events = contact_along(model, results, parameter.energy_scale)
         path.events += contact_events
     log.info("%s: path %s", scene.name, path._line())
     return path
@@ -229,7 +227,7 @@ def write(path, out) -> dict:
                   for i, p in enumerate(path.segments[0].points)]
         summary["animation"] = write_animation(
             out, scene, path.ring, path.model, frames, "path_animation",
-            rest_at=lambda f: path.problem.set(f["param"]))
+            model_at=lambda f: path.parameter.model_at(f["param"]))
     return summary
 
 

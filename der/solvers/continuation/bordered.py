@@ -1,0 +1,130 @@
+"""The bordered continuation system, solved by block elimination around a banded LU.
+
+``K = [[H, C^T], [C, 0]]`` (the Hessian and the local constraint rows) is put in a narrow band:
+dofs in the folded node order of the ring's stencils (der.model.assembly), each constraint row
+right after the node it acts on; LAPACK ``gbtrf`` factors it in O(N). The dense border (the
+parameter column ``b``, the arclength row ``c``) is eliminated through the scalar Schur
+complement, with one step of iterative refinement against the full matrix (K may be nearly
+singular near a fold).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from der.model.assembly import BandLayout, pair_span
+
+
+class BorderedSolver:
+    """Factors ``K`` for one set of constraint rows' places (their count, first dof and node);
+    :meth:`factor` takes the current rows' values."""
+
+    def __init__(self, model, rows):
+        from scipy.linalg.lapack import dgbtrf
+
+        self._dgbtrf = dgbtrf
+        self.stencils = model.stencils
+        self.nd = 4 * model.n
+        self.nc = len(rows)
+        self.rows = rows
+        self._order(model.pos)
+        self._plain = (self.perm, self.kl)
+
+    @staticmethod
+    def key(rows):
+        """What fixes the band of K: each row's length, first dof and node."""
+        return tuple((len(r.idx), int(r.idx[0]), r.node) for r in rows)
+
+    def _order(self, pos):
+        """The banded order of K from a dof order ``pos`` of the Hessian (the model's folded
+        order, or a contact layout's): each constraint row right after the node it acts on."""
+        node_pos = pos[0::4] // 4
+        order = []
+        attached = {}
+        for r, row in enumerate(self.rows):
+            attached.setdefault(row.node, []).append(r)
+        for p in np.argsort(node_pos):
+            order.extend(4 * p + np.arange(4))
+            order.extend(self.nd + np.array(attached.get(p, []), dtype=int))
+        self.perm = np.empty(self.nd + self.nc, dtype=int)
+        self.perm[np.array(order)] = np.arange(len(order))  # index -> banded position
+        self.kl = self.ku = None
+
+    def _csr_rows(self):
+        ridx = np.concatenate([r.idx for r in self.rows]).astype(np.int64)
+        rval = np.concatenate([r.val for r in self.rows]).astype(float)
+        rptr = np.concatenate([[0], np.cumsum([len(r.idx) for r in self.rows])]).astype(np.int64)
+        return ridx, rval, rptr
+
+    def _band(self, ridx, rptr, contact):
+        """The half-bandwidth of K: fixed by the stencils, the rows' places and the pairs."""
+        w = self.stencils.span(self.perm)
+        rr = np.repeat(self.perm[self.nd + np.arange(self.nc)], np.diff(rptr))
+        w = max(w, int(np.abs(rr - self.perm[ridx]).max()))
+        if contact is not None:
+            w = max(w, pair_span(self.perm, contact[1]))
+        return w
+
+    def factor(self, hv, hs, contact=None):
+        """Factor K from the local Hessians ``hv``, ``hs``, the current ``rows`` and the
+        contact blocks ``contact`` ((M, 12, 12) blocks, (M, 4) nodes) if any: these couple
+        nodes far apart, and K is then ordered by their layout (:class:`BandLayout`)."""
+        from der.kernels.banded import scatter_bordered, scatter_position_blocks_general
+
+        ridx, rval, rptr = self._csr_rows()
+        if contact is not None:
+            self._order(BandLayout.with_pairs(self.stencils, contact[1]).pos)
+        elif self.kl is None or self.perm is not self._plain[0]:
+            self.perm, self.kl = self._plain
+            self.ku = self.kl
+        if self.kl is None:
+            self.kl = self.ku = self._band(ridx, rptr, contact)
+            if contact is None:
+                self._plain = (self.perm, self.kl)
+        kl = ku = self.kl
+        ab = np.empty((2 * kl + ku + 1, self.nd + self.nc), order="F")
+        st = self.stencils
+        scatter_bordered(hv, hs, st.vertex, st.edge, self.perm, ridx, rval, rptr, kl, ku, ab)
+        if contact is not None:
+            scatter_position_blocks_general(np.ascontiguousarray(contact[0]), contact[1],
+                                            self.perm, kl, ku, ab)
+        self.ab = ab  # K (gbtrf factors a copy)
+        self.lu, self.piv, self.info = self._dgbtrf(ab, kl, ku)
+        return self.info == 0
+
+    def K_matvec(self, z):
+        from der.kernels.banded import matvec_general
+
+        zp = np.empty_like(z)
+        zp[self.perm] = z
+        return matvec_general(self.ab, self.kl, self.ku, zp)[self.perm]
+
+    def solve_K(self, r):
+        from scipy.linalg.lapack import dgbtrs
+
+        rp = np.empty_like(r)
+        rp[self.perm] = r
+        x, info = dgbtrs(self.lu, self.kl, self.ku, rp, self.piv)
+        return x[self.perm]
+
+    def solve(self, b, c, d, r, rlast):
+        """Solve [[K, b], [c^T, d]] [z; s] = [r; rlast]."""
+        xb = self.solve_K(b)
+        den = d - c @ xb
+
+        def once(r, rl):
+            y = self.solve_K(r)
+            s_ = (rl - c @ y) / den
+            return y - xb * s_, s_
+        z, s_ = once(r, rlast)
+        # one step of iterative refinement against the full bordered matrix
+        res = r - (self.K_matvec(z) + b * s_)
+        resl = rlast - (c @ z + d * s_)
+        dz, ds_ = once(res, resl)
+        return z + dz, s_ + ds_
+
+    def det_sign(self):
+        """Sign of ``det K`` from its banded LU: the signs of U's diagonal and the parity of the
+        row interchanges."""
+        dia = self.lu[self.kl + self.ku]
+        swaps = int(np.count_nonzero(self.piv != np.arange(len(self.piv))))
+        return int(np.prod(np.sign(dia))) * (-1 if swaps % 2 else 1)

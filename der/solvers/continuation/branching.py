@@ -1,0 +1,137 @@
+"""Branches: leaving a turning branch point, entering a bifurcating branch, and recognising a
+branch that closes on itself."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from der.solvers.continuation.records import StepControl
+
+
+def other_tangent(cont, bp, sense):
+    """At a turning branch point ``bp`` (``t_lam = 0``, the tangent ``t`` of the arriving
+    branch a null vector of H), the unit tangent of the other branch through it, with
+    ``sign(t_lam) = sense``, or None.
+
+    There the extended Jacobian ``J = [K | b]`` has a two-dimensional kernel, ``t`` and the
+    other branch's tangent; the latter is the kernel vector orthogonal to ``t``. With
+    ``t_lam = 1`` (the other branch crosses ``lam`` transversally) it solves
+    ``K z + psi sigma = -b``, ``t . z = -t_lam(bp)``, bordered by ``psi = (tq, 0)`` (the
+    null vector, for the missing range direction; ``sigma`` comes out ~0)."""
+    tq, tl = bp.tangent, bp.t_lam
+    _, _, bs, ok, b, _, _ = cont._system(bp.state, bp.lam)
+    nd = bs.nd
+    psi = np.concatenate([tq, np.zeros(bs.nc)])
+    c = np.concatenate([cont.w * tq, np.zeros(bs.nc)])
+    z, _ = bs.solve(psi, c, 0.0, -b, -tl)
+    dq = z[:nd]
+    if not np.all(np.isfinite(dq)):
+        return None
+    nrm = math.sqrt(cont.w * dq @ dq + 1.0)
+    s = 1.0 if sense >= 0 else -1.0
+    return s * dq / nrm, s / nrm
+
+
+def leave_turn(cont, bp, sense, ds):
+    """The tangent to leave the turning branch point ``bp`` along: the half of the other
+    branch through it with the lower index (one eigenvalue crosses zero there, so one half is
+    one index lower: the stable one where there is one, which a ring loaded slowly follows),
+    measured at a trial step ``ds`` each way; on a tie (or without stability) the half with
+    ``sign(t_lam) = sense``."""
+    from der.solvers.continuation import events
+
+    t = other_tangent(cont, bp, 1.0)
+    if t is None:
+        return None
+    best = None
+    for sgn in (1.0, -1.0):
+        ts = (sgn * t[0], sgn * t[1])
+        pt = events.sub(cont, bp, ts[0], ts[1], ds) if cont.stability_fn is not None else None
+        idx = pt.index if pt is not None and pt.index is not None else math.inf
+        key = (idx, 0 if ts[1] * sense > 0 else 1)
+        if best is None or key < best[0]:
+            best = (key, ts)
+    return best[1]
+
+
+def state_distance(a, b, w):
+    """Root-mean-square distance of two states per node (weight ``w = 1/N``): node positions
+    and material directors d1. Not the dofs: around a closed loop of the path the reference
+    frames come back turned (a holonomy) and the twist angles with them, the same shape having
+    other (u, theta)."""
+    d1a, d1b = a.directors()[0], b.directors()[0]
+    return math.sqrt(w * (np.sum((a.x - b.x) ** 2) + np.sum((d1a - d1b) ** 2)))
+
+
+def returned(cont, home, pt, pts, ds):
+    """Has a followed branch closed on itself: back at its branch point ``home`` after going
+    away, or back on its own earlier path, travelling the same way (a closed loop, e.g.
+    when the minimisation that entered it landed on an isola: it never passes ``home``)?
+    The latter: within half a step ``ds`` of a point 20 or more points back, in the
+    arclength metric, with tangents within 25 degrees."""
+    w = cont.w
+
+    def dist(a, b):
+        return abs(a.lam - b.lam) + abs(a.energy - b.energy) / max(1.0, abs(b.energy))
+
+    # the same state, not a mirror image of it at the same (lam, U): the gauge is fixed, so
+    # the states compare directly (mirror images differ by O(1))
+    far = max(dist(q, home) for q in pts)
+    if far > 0.05 and dist(pt, home) < 0.01 and state_distance(pt.state, home.state, w) < 0.2:
+        return True
+    r = 0.5 * ds
+    for q in pts[:-20]:
+        if abs(q.lam - pt.lam) >= r or q.tangent is None:
+            continue
+        if (state_distance(pt.state, q.state, w) ** 2 + (pt.lam - q.lam) ** 2 < r * r
+                and w * pt.tangent @ q.tangent + pt.t_lam * q.t_lam > 0.9):
+            return True
+    return False
+
+
+def align(state, t_gauge):
+    """Rotate ``state`` rigidly about node 0 so that edge 0 points along ``t_gauge``."""
+    from der.model.rotations import rotation_between
+
+    e = state.x[1] - state.x[0]
+    R = rotation_between(e / np.linalg.norm(e), t_gauge)
+    return state if R is None else state.rotated(R, center=state.x[0])
+
+
+def switch_branch(cont, bp, stop, steps=StepControl(ds=0.01), **run):
+    """Follow the branch that bifurcates at the branch point ``bp`` of a free ring.
+
+    The bifurcating branch leaves along the null eigenvector ``phi`` (the mode whose eigenvalue
+    goes through zero). A supercritical pitchfork (the main path loses stability, a stable pair
+    of branches appears beyond it) is entered by energy minimisation at ``lam_bp + ds`` from
+    ``q_bp + eps phi``; the result is accepted if it has moved off the main path along ``phi``,
+    and continuation then follows it to ``stop`` (``run``: :meth:`Continuation.run`'s options;
+    ``switch_at_turns`` on by default). Returns the PathResult, or None when the minimisation
+    falls back onto the main path (a subcritical branch: not followed) or under loads (the
+    minimisation would need the loads' constraints)."""
+    from der.analysis.stability import stability
+    from der.solvers.newton import relax
+
+    p = cont.p
+    if p.loads is not None:
+        return None
+    st = stability(p.model_at(bp.lam), bp.state, n_eigs=3, want_vectors=True)
+    if not st.ok:
+        return None  # no null eigenvector to leave along
+    phi = st.modes[:, int(np.argmin(np.abs(st.eigenvalues)))]  # the mode through zero
+    phi = phi / math.sqrt(cont.w * phi @ phi)
+    direction = 1.0 if stop > bp.lam else -1.0
+    lam1 = bp.lam + direction * steps.ds
+    eps = 0.05
+    r = relax(p.model_at(lam1), bp.state.moved(eps * phi), tol=cont.tol, max_iter=200,
+              homotopy=())
+    if not r.converged:
+        return None
+    if abs(cont.w * phi @ (r.state.q - bp.state.q)) < 0.2 * eps:
+        return None
+    s1 = align(r.state, cont.gauge.tangent)
+    nt = cont.tangent(s1, lam1, (np.zeros(p.nd), direction))
+    run.setdefault("switch_at_turns", True)
+    return cont.run(s1, lam1, stop, steps, first_tangent=nt, branch=bp.branch + 1, home=bp,
+                    **run)

@@ -1,0 +1,147 @@
+"""Events between two path points: folds and branch points, located by regula falsi.
+
+- ``t_lam`` changes sign and so does ``det K`` (``(-1)^index``, exact from the LU where the
+  eigenvalue count needs a tolerance): a **fold**;
+- ``t_lam`` changes sign and ``det K`` does not: a **turning branch point** (the followed
+  branch passes through a pitchfork of a more symmetric branch, its tangent there being the
+  null eigenvector and ``t_lam = 0``; going straight on it traces its own mirror image, which
+  looks like a retrace in (lam, U)); labelled "branch", ``turning=True``;
+- ``t_lam`` keeps its sign and the index changes: one **branch** point (a symmetry-breaking
+  pitchfork) per eigenvalue that crosses zero, each located on its own monitor.
+
+Events are refined in arclength and inserted into the path.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+
+def between(cont, a, b, tq, tl, ds, depth=0, b_on_plane=True):
+    """The events between the path points ``a`` and ``b`` (``b`` at arclength ``ds`` from
+    ``a`` along (tq, tl)), refined and in path order. ``b_on_plane``: ``b`` solves the
+    arclength equation of (a, tq, tl, ds) itself, so the refinement starts from it instead of
+    solving for it again. An index jump of two records two events (the ``k``-th lowest
+    eigenvalue is the monitor of the ``k``-th, ``k`` from ``min(ia, ib)`` to ``max(ia, ib) -
+    1``), also when two eigenvalues cross together. A step that holds a fold and further
+    crossings is split in two (up to three times) so that each is located."""
+    fold = a.t_lam * b.t_lam < 0
+    known = a.index is not None and b.index is not None
+    cross = abs(a.index - b.index) if known else 0
+    if a.det_sign is not None and b.det_sign is not None:
+        parity = a.det_sign != b.det_sign
+    else:
+        parity = True  # no determinant (no stability): every turn is taken for a fold
+    if fold and cross >= 2 and depth < 3:
+        m = sub(cont, a, tq, tl, 0.5 * ds)
+        if m is not None:
+            dq = b.state.q - m.state.q
+            ds2 = math.sqrt(cont.w * dq @ dq + (b.lam - m.lam) ** 2)
+            return (between(cont, a, m, tq, tl, 0.5 * ds, depth + 1)
+                    + between(cont, m, b, m.tangent, m.t_lam, ds2, depth + 1, b_on_plane=False))
+    far = b if b_on_plane else None
+    out = []
+    if fold:
+        r = refine(cont, a, tq, tl, ds, lambda pt: pt.t_lam, "fold", b=far)
+        if r is not None:
+            if not parity:
+                # the index parity is unchanged (an index that differs by one here is one
+                # eigenvalue within the tolerance of zero, at the branch point itself)
+                r[1].event, r[1].turning = "branch", True
+            out.append(r)
+    elif known and cross:
+        lo = min(a.index, b.index)
+        for k in range(lo, lo + cross):
+            def eig_k(pt, k=k):
+                e = pt.eigs
+                return float(e[k]) if e is not None and len(e) > k else None
+            r = refine(cont, a, tq, tl, ds, eig_k, "branch", b=far)
+            if r is not None:
+                out.append(r)
+    out.sort(key=lambda r: r[0])
+    return [r[1] for r in out]
+
+
+def _on_plane(cont, a, tq, tl, sig, stability=True):
+    """The corrected point at arclength ``sig`` from ``a`` along (tq, tl), or None."""
+    pred = a.state.retracted(sig * tq)
+    res = cont.correct(pred, a.lam + sig * tl, tq, tl,
+                       anchor=(a.state.q + sig * tq, a.lam + sig * tl))
+    if res is None:
+        return None
+    ntq, ntl = cont.tangent(res[0], res[1], (tq, tl))
+    return cont.point(res[0], res[1], ntq, ntl, res[2], a.branch, stability=stability)
+
+
+def sub(cont, a, tq, tl, sig):
+    """The path point at arclength ``sig`` from ``a`` along (tq, tl), with its stability."""
+    return _on_plane(cont, a, tq, tl, sig)
+
+
+def refine(cont, a, tq, tl, ds, f, kind, iters=12, xtol=1e-5, b=None):
+    """Locate a zero of the monitor ``f`` between point ``a`` (arclength 0) and ``ds`` along
+    the tangent (tq, tl): ``t_lam`` for a fold, an eigenvalue for a branch point. Regula
+    falsi with the Illinois modification, each trial point a corrector solve; stability is
+    computed only where the monitor needs it and at the refined point. Stops when the
+    bracket is narrower than ``xtol`` (arclength) or a trial's monitor value, over the
+    bracket's secant slope, puts it within ``xtol`` of the zero (the monitor is known only
+    to the corrector's accuracy, ~1e-7, and iterating on below that buys nothing). ``b``: the
+    path point at ``ds`` when it is on this arclength plane. Returns (arclength, point) or
+    None."""
+    def at(sig):
+        pt = _on_plane(cont, a, tq, tl, sig, stability=kind != "fold")
+        return (None, None) if pt is None else (pt, f(pt))
+
+    flo = f(a)
+    # the far end: the path point ``b`` (a copy, so that the event never relabels the path
+    # point itself)
+    ptb, fhi = at(ds) if b is None else (dataclasses.replace(b), f(b))
+    if ptb is None or flo is None or fhi is None or flo * fhi > 0:
+        return None
+    best_sig, best = _regula_falsi(at, flo, fhi, ds, ptb, iters, xtol)
+    if kind == "fold" and cont.stability_fn is not None:
+        cont.add_stability(best)
+    best.event = kind
+    return best_sig, best
+
+
+def _regula_falsi(at, flo, fhi, hi, ptb, iters, xtol):
+    """The Illinois iteration on [0, hi] from the monitor's values ``flo``, ``fhi`` at its ends
+    (``ptb`` the point at ``hi``). Returns (arclength, point) of the bracket's end nearer the
+    zero (never the start itself, which is on the path)."""
+    lo = 0.0
+    ends = {"hi": (hi, ptb, abs(fhi)), "lo": None}
+    raw = {"lo": flo, "hi": fhi}  # the monitor's values at the bracket's ends
+    side, failed = 0, 0
+    for _ in range(iters):
+        mid = (lo * fhi - hi * flo) / (fhi - flo)
+        if not (lo < mid < hi):
+            mid = 0.5 * (lo + hi)
+        if failed:
+            # the corrector failed at the last trial: at a branch point the bordered matrix is
+            # singular and regula falsi lands on it; try beside it
+            mid = mid + (0.02 if failed % 2 else -0.02) * (hi - lo)
+        pt, fm = at(mid)
+        if pt is None or fm is None:
+            failed += 1
+            if failed > 2:
+                break
+            continue
+        failed = 0
+        if fm * flo > 0:
+            lo, flo = mid, fm
+            ends["lo"], raw["lo"] = (mid, pt, abs(fm)), fm
+            if side == -1:
+                fhi *= 0.5
+            side = -1
+        else:
+            hi, fhi = mid, fm
+            ends["hi"], raw["hi"] = (mid, pt, abs(fm)), fm
+            if side == 1:
+                flo *= 0.5
+            side = 1
+        slope = abs(raw["hi"] - raw["lo"]) / (hi - lo)
+        if hi - lo < xtol or abs(fm) <= xtol * slope:
+            break
+    best_sig, best, _ = min((e for e in ends.values() if e is not None), key=lambda e: e[2])
+    return best_sig, best
