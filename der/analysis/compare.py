@@ -277,10 +277,6 @@ def _bvp_quaternions(sol, s):
 ZERO_ENERGY = 1e-9    # U L / GJ below this is a stress-free state: relative error undefined
 
 
-def _finite(x):
-    return x is not None and math.isfinite(x)
-
-
 def fit_order(h, err):
     """Least-squares slope of log err against log h; None with fewer than two usable points."""
     h, err = np.asarray(h, float), np.asarray(err, float)

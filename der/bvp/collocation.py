@@ -384,11 +384,6 @@ class AbdLU:
         return out
 
 
-def residual_norm(problem, layout, z, param, which="kappa"):
-    """Max-norm of the collocation and boundary residual."""
-    return float(np.abs(evaluate(problem, layout, z, param, which, want_jac=False)[0]).max())
-
-
 def _hermite(x, Y, F, t):
     """Cubic Hermite interpolant S and S' at fractions ``t`` of every interval.
 

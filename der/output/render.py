@@ -203,10 +203,6 @@ def _prepared(frame, section_scale):
                    width=frame.width * section_scale, height=frame.height * section_scale)
 
 
-def _size(frame):
-    return float(np.linalg.norm(frame.nodes, axis=1).max())
-
-
 def _strip_mesh(frame, size, tube=False):
     """The strip quads (cell data energy_density), or a tube round the centreline (without a
     section, or with ``tube``: the top view, where a strip seen edge-on would be a hairline)."""
@@ -334,13 +330,6 @@ def fit_view(points, window_size, margin=1.04) -> View:
     back = view - (view @ n) * n
     return View(normal=n, view=view, up=up, right=right, focal=cy * up, parallel_scale=half,
                 floor=floor, radius=radius, top_up=-back / np.linalg.norm(back))
-
-
-def fit_camera(points, window_size):
-    """The main camera of :func:`fit_view` as a dict (position, focal_point, up,
-    parallel_scale)."""
-    pos, focal, up, scale = fit_view(points, window_size).camera()
-    return {"position": pos, "focal_point": focal, "up": up, "parallel_scale": scale}
 
 
 def _apply(pl, camera):

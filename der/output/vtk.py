@@ -392,11 +392,6 @@ class AnimationWriter:
         self.closed = False
         (self.folder / self.frames_dir).mkdir(parents=True, exist_ok=True)
 
-    @property
-    def pvd_path(self):
-        """The ``.pvd`` (same as :attr:`path`)."""
-        return self.path
-
     def add(self, frame: RingFrame) -> Path:
         """Write the next frame and rewrite the ``.pvd``; returns the frame's centreline file."""
         if self.closed:
