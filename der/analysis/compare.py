@@ -279,8 +279,6 @@ ZERO_ENERGY = 1e-9    # U L / GJ below this is a stress-free state: relative err
 
 def fit_order(h, err):
     """Least-squares slope of log err against log h; None with fewer than two usable points."""
-    h, err = np.asarray(h, float), np.asarray(err, float)
-    ok = np.isfinite(h) & np.isfinite(err) & (h > 0) & (err > 0)
-    if ok.sum() < 2:
-        return None
-    return float(np.polyfit(np.log(h[ok]), np.log(err[ok]), 1)[0])
+    from der.output.plots import fit_order as slope
+
+    return slope(h, err, empty=None)

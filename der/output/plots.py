@@ -258,12 +258,13 @@ def plot_bending(csv, path_png, title=None):
     return _save(fig, path_png)
 
 
-def fit_order(x, y):
-    """Slope of log y against log x (least squares): the observed order."""
+def fit_order(x, y, empty=np.nan):
+    """Slope of log y against log x (least squares): the observed order; ``empty`` with fewer
+    than two usable (finite, positive) points."""
     x, y = np.asarray(x, float), np.asarray(y, float)
     ok = (x > 0) & (y > 0) & np.isfinite(x) & np.isfinite(y)
     if ok.sum() < 2:
-        return np.nan
+        return empty
     return float(np.polyfit(np.log(x[ok]), np.log(y[ok]), 1)[0])
 
 
