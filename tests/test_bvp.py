@@ -12,7 +12,8 @@ import pytest
 
 from der.bvp import (BvpProblem, Segment, ring_full, solve, square_quarter, trace,
                      trace_bending, write_bend_csv, write_path_csv)
-from der.bvp import _kernels, collocation as col
+from der.bvp import _kernels, collocation as col, mesh, newton as nw
+from der.bvp.layout import Layout, make_layout
 from der.bvp.continuation import BvpSolution, default_scales
 from der.bvp.equations import rhs, rhs_jac
 from der.bvp.problem import ring_bending
@@ -79,7 +80,7 @@ def _small_system(name, seed=2):
     problem, which = PROBLEMS[name]
     rng = np.random.default_rng(seed)
     meshes = [np.r_[0, np.sort(rng.uniform(0.05, 0.95, 3)), 1] for _ in problem.segments]
-    layout = col.make_layout(problem, meshes, default_scales(problem))
+    layout = make_layout(problem, meshes, default_scales(problem))
     z = layout.join([random_state(rng, len(x)) for x in meshes])
     return problem, which, layout, z, 0.37
 
@@ -174,10 +175,10 @@ def test_abd_solver_reports_a_singular_matrix():
 @pytest.mark.parametrize("name", sorted(PROBLEMS))
 def test_diagnostics_kernel_matches_numpy_twins(name):
     problem, which, layout, z, p = _small_system(name, seed=6)
-    errs, U = col.diagnose(problem, layout, z, p, which)
-    for e, en in zip(errs, col.interval_errors_numpy(problem, layout, z, p, which)):
+    errs, U = mesh.diagnose(problem, layout, z, p, which)
+    for e, en in zip(errs, mesh.interval_errors_numpy(problem, layout, z, p, which)):
         np.testing.assert_allclose(e, en, rtol=1e-12, atol=1e-14)
-    assert U == pytest.approx(col.energy_numpy(problem, layout, z, p, which), rel=1e-12)
+    assert U == pytest.approx(mesh.energy_numpy(problem, layout, z, p, which), rel=1e-12)
 
 
 def test_flat_ring_is_the_solution_at_zero():
@@ -290,7 +291,7 @@ def test_bad_input_raises():
     with pytest.raises(ValueError):
         trace(square_quarter(ALPHA, BETA), 0.0, 0.0)
     with pytest.raises(ValueError):
-        col.Layout([np.array([0.0, 0.7, 0.5, 1.0])])
+        Layout([np.array([0.0, 0.7, 0.5, 1.0])])
 
 
 def test_non_convergence_is_a_result():
@@ -323,8 +324,8 @@ def test_chord_newton_lands_on_the_newton_solution():
     s = solve(problem, 0.3)
     lay = s.layout
     start = s.z * (1 + 1e-3 * np.sin(np.arange(lay.n)))       # a perturbed start
-    a = col.newton(problem, lay, start, 0.3, chord=True)
-    b = col.newton(problem, lay, start, 0.3, chord=False)
+    a = nw.newton(problem, lay, start, 0.3, chord=True)
+    b = nw.newton(problem, lay, start, 0.3, chord=False)
     assert a.success and b.success
     assert a.nfactor < b.nfactor
     assert a.residual < 1e-9 and b.residual < 1e-9
@@ -343,7 +344,7 @@ def test_block_kernel_checks_its_conditions_once_per_problem(monkeypatch):
     good = col.kernel_data(problem)
     bad = {"seg": good["seg"], "cond": good["cond"]._replace(end_kind=2)}   # closure, not free
     monkeypatch.setattr(col, "kernel_data", lambda p: bad)
-    layout = col.make_layout(problem, [np.linspace(0, 1, 4)] * problem.m)
+    layout = make_layout(problem, [np.linspace(0, 1, 4)] * problem.m)
     z = np.zeros(layout.n)
     for _ in range(2):
         with pytest.raises(NotImplementedError):

@@ -122,7 +122,7 @@ def bvp_guess_from_der(problem, ring, model, state, nodes=None):
     """BVP layout and unknowns ``z`` interpolated from a DER state (see module docstring).
 
     Returns a ``SimpleNamespace(layout, z)`` usable as ``der.bvp.solve(..., guess=...)``."""
-    from der.bvp import collocation as col
+    from der.bvp.layout import make_layout
     from der.bvp.continuation import default_scales
 
     Lr = problem.L_over_r
@@ -184,7 +184,7 @@ def bvp_guess_from_der(problem, ring, model, state, nodes=None):
     # gauge: exactly the identity frame and gauge position at s = 0
     Ys[0][0, 9:13] = problem.gauge_q
     Ys[0][0, 6:9] = gp
-    lay = col.make_layout(problem, lay0.meshes, default_scales(problem))
+    lay = make_layout(problem, lay0.meshes, default_scales(problem))
     return SimpleNamespace(layout=lay, z=lay.join(Ys))
 
 

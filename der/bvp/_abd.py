@@ -1,7 +1,7 @@
 """Numba solver for the almost block diagonal (ABD) collocation matrix, optionally bordered.
 
 The collocation matrix of ``der.bvp`` has, with unknowns Y_0 .. Y_{N-1} (13 each, all segments'
-nodes in ring order) and rows in the order of ``collocation.Layout``, the staircase form
+nodes in ring order) and rows in the order of ``layout.Layout``, the staircase form
 
     [ T0                     ]   ns rows on Y_0 (start conditions)
     [ C0[:, :13] C0[:, 13:]  ]   13 rows on Y_0, Y_1 (collocation interval or interface)

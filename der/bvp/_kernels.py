@@ -230,7 +230,7 @@ def system(X, Z, sstart, seg, cond, a, b, kappa, dkap, end_vec, end_dp, want_jac
 
     Returns
     -------
-    res : (13 N,) rows ordered as in ``collocation.Layout`` (start, block 0, ..., end).
+    res : (13 N,) rows ordered as in ``layout.Layout`` (start, block 0, ..., end).
     T0 : (ns, 13) d(start rows)/dY_0.
     C : (N - 1, 13, 26) block k: d(rows of block k)/d(Y_k, Y_{k+1}) (a collocation interval or
         an interface).

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from der.bvp import collocation as col
+from der.bvp import mesh, newton as nw
+from der.bvp.layout import make_layout
 from der.bvp.problem import flat_state, natural_state
 
 
@@ -22,7 +23,7 @@ from der.bvp.problem import flat_state, natural_state
 class BvpSolution:
     """One converged (or not) point.
 
-    layout : collocation.Layout (meshes)    z : ndarray (n,) nodal values
+    layout : layout.Layout (meshes)    z : ndarray (n,) nodal values
     param : value of the parameter ``which`` ("kappa" or "theta")
     U : U L / (G J) of the whole ring     M : M L / (G J) = -2 k3(end) L / r (quarter model)
     residual : max residual of the discrete equations    error : max relative collocation error
@@ -100,13 +101,13 @@ def initial_layout(problem, nodes=8):
     for seg in problem.segments:
         k = max(nodes, int(math.ceil(nodes * seg.xi / 25.0)))
         meshes.append(np.linspace(0.0, 1.0, k))
-    return col.make_layout(problem, meshes, default_scales(problem))
+    return make_layout(problem, meshes, default_scales(problem))
 
 
 def _pack(problem, layout, res, which, tol_err, err=None):
     if err is None:
-        err = max(e.max() for e in col.interval_errors(problem, layout, res.z, res.param, which))
-    U = res.U if np.isfinite(res.U) else col.energy(problem, layout, res.z, res.param, which)
+        err = max(e.max() for e in mesh.interval_errors(problem, layout, res.z, res.param, which))
+    U = res.U if np.isfinite(res.U) else mesh.energy(problem, layout, res.z, res.param, which)
     if problem.model == "quarter":
         M = -2.0 * layout.split(res.z)[-1][-1, 5] * problem.L_over_r
     elif problem.load == "bend":
@@ -154,7 +155,7 @@ def _correct(problem, layout, z, p, which, tol, arclength=None, max_refine=8):
         z = None
     for _ in range(max_refine + 1):
         if t is not None:
-            i = col.pivot_index(layout, t)
+            i = nw.pivot_index(layout, t)
             if z is None:           # the predictor
                 z, p = zr[:-1].copy(), zr[-1]
             else:                   # after refinement: the interpolated solution, moved onto
@@ -163,17 +164,17 @@ def _correct(problem, layout, z, p, which, tol, arclength=None, max_refine=8):
                     z[i] = zr[i]
                 else:
                     p = zr[-1]
-        res = col.newton(problem, layout, z, p, which, None if t is None else (i,))
+        res = nw.newton(problem, layout, z, p, which, None if t is None else (i,))
         if not res.success:
             return res, layout, t, zr, np.inf
-        errs, res.U = col.diagnose(problem, layout, res.z, res.param, which)
-        new, znew, changed, errs = col.refine(problem, layout, res.z, res.param, tol, which,
+        errs, res.U = mesh.diagnose(problem, layout, res.z, res.param, which)
+        new, znew, changed, errs = mesh.refine(problem, layout, res.z, res.param, tol, which,
                                               errs=errs)
         if not changed:
             return res, layout, t, zr, max(e.max() for e in errs)
         if t is not None:
-            t = np.r_[col.interpolate(layout, t[:-1], new), t[-1]]
-            zr = np.r_[col.interpolate(layout, zr[:-1], new), zr[-1]]
+            t = np.r_[mesh.interpolate(layout, t[:-1], new), t[-1]]
+            zr = np.r_[mesh.interpolate(layout, zr[:-1], new), zr[-1]]
         layout, z, p = new, znew, res.param
     res.success, res.status, res.message = False, 4, "mesh refinement limit reached"
     return res, layout, t, zr, np.inf
@@ -204,11 +205,11 @@ def solve(problem, param, which="kappa", guess=None, tol=1e-4, nodes=8):
 def _start_tangent(problem, layout, z, p, which, direction):
     e = np.zeros(layout.n + 1)
     e[-1] = direction
-    return col.tangent(layout, problem, z, p, which, e)
+    return nw.tangent(layout, problem, z, p, which, e)
 
 
 def _transfer(layout, t, new):
-    return np.r_[col.interpolate(layout, t[:-1], new), t[-1]]
+    return np.r_[mesh.interpolate(layout, t[:-1], new), t[-1]]
 
 
 class _Tracer:
@@ -255,7 +256,7 @@ def _locate_fold(tr, layout, z, p, t, ds, ga, gb, iters=30):
             break
         # a fresh Jacobian at the point: the corrector's (chord) factorization is that of the
         # predictor, and the fold is where this tangent's parameter component vanishes
-        tt = col.tangent(lay, tr.problem, res.z, res.param, tr.which, _transfer(layout, t, lay))
+        tt = nw.tangent(lay, tr.problem, res.z, res.param, tr.which, _transfer(layout, t, lay))
         g = tt[-1]
         best = (res, lay, err)
         if abs(g) < 1e-9 or abs(sb - sa) < 1e-10 * max(1.0, ds):
@@ -358,8 +359,8 @@ def trace(problem, param_from, param_to, which="kappa", start=None, ds=0.05, ds_
                 return _finish(tr, False, 1, f"step size underflow at param={p:.6g}: {res.message}",
                                k, rejected)
             continue
-        t_new = col.tangent(lay, problem, res.z, res.param, which, t_use, lu=res.lu)
-        cos_t = float(np.sum(lay.weights1 * t_new * t_use))     # no BLAS (see col.tangent)
+        t_new = nw.tangent(lay, problem, res.z, res.param, which, t_use, lu=res.lu)
+        cos_t = float(np.sum(lay.weights1 * t_new * t_use))     # no BLAS (see nw.tangent)
         if cos_t < math.cos(max_tangent_turn) and ds > turn_ds_floor:
             # the corrector landed on another branch (near a branch point where two cross) or
             # the step was too long for the curve's bend: retry shorter. Below turn_ds_floor
@@ -370,7 +371,7 @@ def trace(problem, param_from, param_to, which="kappa", start=None, ds=0.05, ds_
             continue
         crossed = (res.param - param_to) * direction >= 0
         if np.sign(t_new[-1]) != np.sign(t_use[-1]) and refine_folds and not crossed:
-            z_a = col.interpolate(layout, z, lay) if lay is not layout else z
+            z_a = mesh.interpolate(layout, z, lay) if lay is not layout else z
             t_a = t_use
             best = _locate_fold(tr, lay, z_a, p, t_a, ds, t_a[-1], t_new[-1])
             if best is not None:
@@ -385,12 +386,12 @@ def trace(problem, param_from, param_to, which="kappa", start=None, ds=0.05, ds_
         U_top = max(U_top, abs(res.U))
         layout, z, p, t = lay, res.z, res.param, t_new
         if (k + 1) % coarsen_every == 0:
-            layout, z, changed = col.coarsen(problem, lay, z, p, tol, which,
+            layout, z, changed = mesh.coarsen(problem, lay, z, p, tol, which,
                                              factor=coarsen_factor)
             if changed:
                 t = _transfer(lay, t, layout)
         elif refine_ahead < 1.0 and err > refine_ahead * tol:
-            layout, z, changed, _ = col.refine(problem, lay, z, p, refine_ahead * tol, which)
+            layout, z, changed, _ = mesh.refine(problem, lay, z, p, refine_ahead * tol, which)
             if changed:
                 t = _transfer(lay, t, layout)
         rate_p, rate_U = dp_ / ds, dU / ds
@@ -418,7 +419,7 @@ def _turn(a, b):
 
 def _land(tr, layout, z, p, lay, res, param_to):
     """Solve exactly at param_to from the two points bracketing it."""
-    za = col.interpolate(layout, z, lay) if lay is not layout else z
+    za = mesh.interpolate(layout, z, lay) if lay is not layout else z
     w = (param_to - p) / (res.param - p)
     guess = (1 - w) * za + w * res.z
     r, lay2, _, _, err = _correct(tr.problem, lay, guess, param_to, tr.which, tr.tol)

@@ -28,9 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from der.bvp import collocation as col
 from der.bvp.boundary import qmul_left, qmul_right, qrot
 from der.bvp.continuation import BvpSolution, _correct, _pack, default_scales
+from der.bvp.layout import make_layout
 
 
 @dataclass
@@ -205,7 +205,7 @@ def reconverge(scene, s, positions, d1, d2, units="SI", tol=None, nodes=None):
     target = [Y[:, 6:9].copy() for Y in Ys]
     # N = 0: the forces of these rings are small (GJ/L^2), and N from the moment balance
     # needs derivatives of sampled curvatures, which are rough where a corner begins
-    layout = col.make_layout(problem, meshes, default_scales(problem))
+    layout = make_layout(problem, meshes, default_scales(problem))
     z = layout.join(Ys)
     kappa = problem.kappa
     res, lay, _, _, err = _correct(problem, layout, z, kappa, "kappa", tol)
