@@ -14,7 +14,7 @@ from der.bvp import (BvpProblem, Segment, ring_full, solve, square_quarter, trac
                      trace_bending, write_bend_csv, write_path_csv)
 from der.bvp import _kernels, collocation as col, mesh, newton as nw
 from der.bvp.layout import Layout, make_layout
-from der.bvp.continuation import BvpSolution, default_scales
+from der.bvp.solution import BvpSolution, default_scales
 from der.bvp.equations import rhs, rhs_jac
 from der.bvp.problem import ring_bending
 

@@ -123,7 +123,7 @@ def bvp_guess_from_der(problem, ring, model, state, nodes=None):
 
     Returns a ``SimpleNamespace(layout, z)`` usable as ``der.bvp.solve(..., guess=...)``."""
     from der.bvp.layout import make_layout
-    from der.bvp.continuation import default_scales
+    from der.bvp.solution import default_scales
 
     Lr = problem.L_over_r
     d1, d2, t, _ = state.directors()
@@ -156,7 +156,7 @@ def bvp_guess_from_der(problem, ring, model, state, nodes=None):
     if nodes is None:
         nodes = 8
     Ys = []
-    from der.bvp.continuation import initial_layout
+    from der.bvp.solution import initial_layout
 
     lay0 = initial_layout(problem, nodes)
     qprev = np.array([1.0, 0.0, 0.0, 0.0])

@@ -8,7 +8,8 @@ See docs/bvp.md.
 """
 from der.bvp.problem import (BvpProblem, Interface, Segment, flat_state, hexagon_quarter,
                              ring_bending, ring_full, square_quarter)
-from der.bvp.continuation import BvpPath, BvpSolution, solve, trace, trace_bending
+from der.bvp.solution import BvpPath, BvpSolution, solve
+from der.bvp.continuation import trace, trace_bending
 from der.bvp.io import write_bend_csv, write_path_csv
 from der.bvp.scene import problem_from_scene
 from der.bvp.from_shape import ReconvergeResult, reconverge

@@ -1,10 +1,11 @@
-"""Single solves and pseudo-arclength continuation in kappa_n L / 2 pi or in the bending angle.
+"""Pseudo-arclength continuation in kappa_n L / 2 pi or in the bending angle.
 
-``solve`` converges one point (fixed parameter) with mesh adaptation; ``trace`` follows the
-solution curve with Keller's pseudo-arclength condition in a mesh-independent weighted L2 metric,
+``trace`` follows the solution curve with Keller's pseudo-arclength condition in a
+mesh-independent weighted L2 metric (the points are converged by ``der.bvp.solution.correct``),
 adapts the mesh after every step, detects folds by the sign change of the parameter component of
-the tangent and locates them by regula falsi on that component. Non-convergence is reported in
-the result (``status``, ``message``, ``success``), never raised.
+the tangent and locates them by regula falsi on that component; ``StepControl`` holds its step
+control. ``trace_bending`` runs the kappa leg and then the bending angle. Non-convergence is
+reported in the result (``status``, ``message``, ``success``), never raised.
 """
 from __future__ import annotations
 
@@ -15,191 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from der.bvp import mesh, newton as nw
-from der.bvp.layout import make_layout
-from der.bvp.problem import flat_state, natural_state
+from der.bvp.solution import BvpPath, correct, default_scales, pack, solve
 
-
-@dataclass
-class BvpSolution:
-    """One converged (or not) point.
-
-    layout : layout.Layout (meshes)    z : ndarray (n,) nodal values
-    param : value of the parameter ``which`` ("kappa" or "theta")
-    U : U L / (G J) of the whole ring     M : M L / (G J) = -2 k3(end) L / r (quarter model)
-    residual : max residual of the discrete equations    error : max relative collocation error
-    nodes : total mesh nodes    success, status, message : as in ``NewtonResult``
-    """
-
-    problem: object
-    layout: object
-    z: np.ndarray
-    param: float
-    which: str
-    U: float
-    M: float
-    residual: float
-    error: float
-    nodes: int
-    success: bool
-    status: int
-    message: str
-
-    def segments(self):
-        """Per-segment ``(x (M_j,), Y (M_j, 13))``."""
-        return list(zip(self.layout.meshes, self.layout.split(self.z)))
-
-    @property
-    def kappa(self):
-        return self.param if self.which == "kappa" else self.problem.kappa
-
-    @property
-    def theta(self):
-        return self.param if self.which == "theta" else self.problem.theta
-
-
-@dataclass
-class BvpPath:
-    """A traced path: arrays over points in path order plus events ("fold", "end", "").
-
-    param, U, M, residual, error : ndarray (npoints,)    nodes : ndarray of int
-    event : list of str    solutions : list of BvpSolution (all points, if ``keep``)
-    success, status, message : overall outcome (status 0 reached ``param_to``, 1 step size
-        underflow, 2 step limit, 3 time budget)
-    """
-
-    which: str
-    param: np.ndarray
-    U: np.ndarray
-    M: np.ndarray
-    residual: np.ndarray
-    error: np.ndarray
-    nodes: np.ndarray
-    event: list
-    solutions: list
-    success: bool
-    status: int
-    message: str
-    nsteps: int = 0
-    nrejected: int = 0
-
-    @property
-    def folds(self):
-        """``(param, U)`` of the refined folds, shape (k, 2)."""
-        i = [k for k, e in enumerate(self.event) if e == "fold"]
-        return np.c_[self.param[i], self.U[i]]
-
-
-def default_scales(problem):
-    """Component weights of the continuation metric (N L^2/GJ, k L, p / L, q all O(1))."""
-    L = problem.L_over_r
-    return np.r_[[L * L] * 3, [L] * 3, [1 / L] * 3, [1.0] * 4]
-
-
-def initial_layout(problem, nodes=8):
-    """Uniform meshes with ``nodes`` nodes per segment (more on long ones)."""
-    meshes = []
-    for seg in problem.segments:
-        k = max(nodes, int(math.ceil(nodes * seg.xi / 25.0)))
-        meshes.append(np.linspace(0.0, 1.0, k))
-    return make_layout(problem, meshes, default_scales(problem))
-
-
-def _pack(problem, layout, res, which, tol_err, err=None):
-    if err is None:
-        err = max(e.max() for e in mesh.interval_errors(problem, layout, res.z, res.param, which))
-    U = res.U if np.isfinite(res.U) else mesh.energy(problem, layout, res.z, res.param, which)
-    if problem.model == "quarter":
-        M = -2.0 * layout.split(res.z)[-1][-1, 5] * problem.L_over_r
-    elif problem.load == "bend":
-        M = bending_moment(problem, layout, res.z)
-    else:
-        M = float("nan")
-    return BvpSolution(problem, layout, res.z, res.param, which, U, M, res.residual, float(err),
-                       int(layout.M.sum()), res.success, res.status, res.message)
-
-
-def bending_moment(problem, layout, z):
-    """Reaction moment of a bent full ring, M L / (G J): the mean over the two load points of the
-    jump of the twisting moment ``(M(s+) - M(s-)) . t(s+)`` (the quarter model's
-    ``-2 k3(end)``)."""
-    from der.bvp.boundary import qrot
-
-    Ys = layout.split(z)
-    D = np.array([problem.alpha, problem.beta, 1.0])
-    kbar = lambda seg, sbar: np.array([seg.k0, problem.kappa * (seg.cn_a + (seg.cn_b - seg.cn_a)
-                                                                * sbar), 0.0])
-
-    def jump(seg_l, yl, seg_r, yr, rot):
-        ml = D * (yl[3:6] - kbar(seg_l, 1.0))
-        mr = D * (yr[3:6] - kbar(seg_r, 0.0))
-        return mr[2] - (qrot(rot).T @ ml)[2]
-
-    j = next(i for i, itf in enumerate(problem.interfaces) if itf.load is not None)
-    segs = problem.segments
-    jb = jump(segs[j], Ys[j][-1], segs[j + 1], Ys[j + 1][0], problem.interfaces[j].rotation)
-    ja = jump(segs[-1], Ys[-1][-1], segs[0], Ys[0][0], problem.closure)
-    return 0.5 * (ja + jb) * problem.L_over_r
-
-
-def _correct(problem, layout, z, p, which, tol, arclength=None, max_refine=8):
-    """Newton + mesh refinement until the collocation error is below tol.
-
-    ``arclength`` is ``(t, zpred)`` (both (n + 1,), on ``layout``): the corrector keeps the
-    pivot component of the predictor fixed; both are re-interpolated when the mesh changes, and
-    Newton restarts from the refined solution with that component set to the predictor's.
-    Returns ``(NewtonResult, layout, t, zref, err)``; ``NewtonResult.U`` is the energy.
-    """
-    t = zr = None
-    if arclength is not None:
-        t, zr = arclength           # tangent and predictor (n + 1,), on layout
-        z = None
-    for _ in range(max_refine + 1):
-        if t is not None:
-            i = nw.pivot_index(layout, t)
-            if z is None:           # the predictor
-                z, p = zr[:-1].copy(), zr[-1]
-            else:                   # after refinement: the interpolated solution, moved onto
-                z = z.copy()        # the local parametrization's hyperplane
-                if i < layout.n:
-                    z[i] = zr[i]
-                else:
-                    p = zr[-1]
-        res = nw.newton(problem, layout, z, p, which, None if t is None else (i,))
-        if not res.success:
-            return res, layout, t, zr, np.inf
-        errs, res.U = mesh.diagnose(problem, layout, res.z, res.param, which)
-        new, znew, changed, errs = mesh.refine(problem, layout, res.z, res.param, tol, which,
-                                              errs=errs)
-        if not changed:
-            return res, layout, t, zr, max(e.max() for e in errs)
-        if t is not None:
-            t = np.r_[mesh.interpolate(layout, t[:-1], new), t[-1]]
-            zr = np.r_[mesh.interpolate(layout, zr[:-1], new), zr[-1]]
-        layout, z, p = new, znew, res.param
-    res.success, res.status, res.message = False, 4, "mesh refinement limit reached"
-    return res, layout, t, zr, np.inf
-
-
-def solve(problem, param, which="kappa", guess=None, tol=1e-4, nodes=8):
-    """Solve at a fixed parameter value.
-
-    guess : BvpSolution, "flat" / None (the flat ring, exact at kappa = 0) or "natural" (the
-        stress-free shape integrated from the gauge, exact where it closes).
-    Returns a BvpSolution (check ``success``).
-    """
-    if guess is None or isinstance(guess, str):
-        layout = initial_layout(problem, nodes)
-        kap = param if which == "kappa" else problem.kappa
-        if guess in (None, "flat"):
-            z = layout.join(flat_state(problem, layout.meshes))
-        elif guess == "natural":
-            z = layout.join(natural_state(problem, layout.meshes, kap))
-        else:
-            raise ValueError(f"solve: unknown guess {guess!r}")
-    else:
-        layout, z = guess.layout, guess.z
-    res, layout, _, _, err = _correct(problem, layout, z, param, which, tol)
-    return _pack(problem, layout, res, which, tol, err)
+# default_scales stays importable from here (benchmarks/bench_bvp.py imports it from here)
+__all__ = ["StepControl", "default_scales", "trace", "trace_bending"]
 
 
 def _start_tangent(problem, layout, z, p, which, direction):
@@ -208,16 +28,65 @@ def _start_tangent(problem, layout, z, p, which, direction):
     return nw.tangent(layout, problem, z, p, which, e)
 
 
-def _transfer(layout, t, new):
-    return np.r_[mesh.interpolate(layout, t[:-1], new), t[-1]]
+def _moved(layout, z, new):
+    """``z`` on the layout ``new`` (itself if the mesh did not change)."""
+    return mesh.interpolate(layout, z, new) if new is not layout else z
+
+
+@dataclass(frozen=True)
+class StepControl:
+    """The step control of :func:`trace` (its parameters of the same names)."""
+
+    ds_min: float = 1e-6
+    ds_max: float = 0.5
+    dparam_max: float = 0.02
+    dU_max: float = 0.1
+    dU_rel: float = 0.02
+    max_turn: float = 0.35
+    max_tangent_turn: float = 0.6
+    turn_ds_floor: float = 1e-3
+    refine_folds: bool = True
+    coarsen_every: int = 5
+    refine_ahead: float = 0.5
+    coarsen_factor: float = 0.02
+
+    def dU_limit(self, U_top):
+        """Largest accepted change of U per step on a path whose largest |U| is ``U_top``."""
+        return max(self.dU_max, self.dU_rel * U_top)
+
+
+@dataclass
+class _Change:
+    """How far a converged step moved along the (param, U) curve: ``dp``, ``dU``, the limit on
+    ``dU`` at this point, the chord (param, U) and its turn from the last accepted chord."""
+
+    dp: float
+    dU: float
+    dU_lim: float
+    chord: np.ndarray
+    turn: float
+    scaled_length: float
+
+    def too_far(self, ctl):
+        return (self.dp > ctl.dparam_max or self.dU > self.dU_lim
+                or (self.turn > ctl.max_turn and self.scaled_length > 0.02))
+
+    def shrink(self, ctl):
+        """The factor of the step size after a step that went :meth:`too_far`."""
+        return 0.9 * min(ctl.dparam_max / max(self.dp, 1e-300), self.dU_lim / max(self.dU, 1e-300),
+                         0.5 if self.turn > ctl.max_turn else 1.0)
 
 
 class _Tracer:
-    """State of one continuation run (kept small: the loop is in ``trace``)."""
+    """State of one continuation run: the points so far, the current point (``layout``, ``z``,
+    ``p``, tangent ``t``), the step size ``ds`` and the step control ``ctl``."""
 
-    def __init__(self, problem, which, tol, keep):
+    def __init__(self, problem, which, tol, keep, ctl=None):
         self.problem, self.which, self.tol, self.keep = problem, which, tol, keep
+        self.ctl = ctl if ctl is not None else StepControl()
         self.points, self.events = [], []
+        self.layout = self.z = self.p = self.t = None
+        self.ds, self.rejected, self.last_chord, self.U_top = 0.0, 0, None, 0.0
 
     def add(self, sol, event=""):
         # without ``keep`` only the numbers of the path are kept: a full solution (mesh, state,
@@ -229,9 +98,68 @@ class _Tracer:
         """One predictor-corrector step; returns (NewtonResult, layout, t, err)."""
         zr = np.r_[z, p]
         zp = zr + ds * t
-        res, lay, t2, _, err = _correct(self.problem, layout, None, None, self.which,
+        res, lay, t2, _, err = correct(self.problem, layout, None, None, self.which,
                                         self.tol, (t, zp))
         return res, lay, (t if t2 is None else t2), err
+
+    def pack(self, layout, res, err):
+        return pack(self.problem, layout, res, self.which, err)
+
+    def change(self, res):
+        """The :class:`_Change` of the converged step ``res`` from the current point."""
+        ctl, U_new, U_last = self.ctl, res.U, self.points[-1].U
+        dU_lim = ctl.dU_limit(max(self.U_top, abs(U_new)))
+        chord = np.array([res.param - self.p, U_new - U_last])
+        scaled = chord / (ctl.dparam_max, dU_lim)
+        turn = _turn(None if self.last_chord is None
+                     else self.last_chord / (ctl.dparam_max, dU_lim), scaled)
+        return _Change(abs(res.param - self.p), abs(U_new - U_last), dU_lim, chord, turn,
+                       float(np.hypot(*scaled)))
+
+    def jumped(self, lay, t_new, t_use):
+        """Whether the tangent turned too sharply for a step of this size (module docstring)."""
+        cos_t = float(np.sum(lay.weights1 * t_new * t_use))     # no BLAS (see nw.tangent)
+        return cos_t < math.cos(self.ctl.max_tangent_turn) and self.ds > self.ctl.turn_ds_floor
+
+    def accept(self, lay, res, err, t_new, change, k):
+        """Add the converged step as a point, move there and adapt the mesh."""
+        self.add(self.pack(lay, res, err))
+        self.last_chord = change.chord
+        self.U_top = max(self.U_top, abs(res.U))
+        self.layout, self.z, self.p, self.t = lay, res.z, res.param, t_new
+        self._adapt(err, k)
+        self.ds = self._next_ds(res, change)
+
+    def _adapt(self, err, k):
+        """Every ``coarsen_every`` steps coarsen the mesh, else refine it ahead where the error
+        exceeds ``refine_ahead * tol``."""
+        ctl, lay = self.ctl, self.layout
+        if (k + 1) % ctl.coarsen_every == 0:
+            self.layout, self.z, changed = mesh.coarsen(self.problem, lay, self.z, self.p,
+                                                        self.tol, self.which,
+                                                        factor=ctl.coarsen_factor)
+        elif ctl.refine_ahead < 1.0 and err > ctl.refine_ahead * self.tol:
+            self.layout, self.z, changed, _ = mesh.refine(self.problem, lay, self.z, self.p,
+                                                          ctl.refine_ahead * self.tol, self.which)
+        else:
+            changed = False
+        if changed:
+            self.t = mesh.interpolate_bordered(lay, self.t, self.layout)
+
+    def _next_ds(self, res, change):
+        ctl, ds = self.ctl, self.ds
+        rate_p, rate_U = change.dp / ds, change.dU / ds
+        # corrector effort: one factorization and a few chord updates is an easy step (the
+        # chord iterations replace Newton's second and third iterations)
+        if res.nfactor <= 1 and res.niter <= 4:
+            ds = min(ds * 1.5, ctl.ds_max)
+        elif res.nfactor >= 3 or res.niter >= 8:
+            ds *= 0.7
+        return min(ds, 0.9 * ctl.dparam_max / max(rate_p, 1e-300),
+                   0.9 * ctl.dU_limit(self.U_top) / max(rate_U, 1e-300))
+
+    def finish(self, success, status, message, nsteps=0):
+        return _finish(self, success, status, message, nsteps, self.rejected)
 
 
 class _Light:
@@ -256,7 +184,8 @@ def _locate_fold(tr, layout, z, p, t, ds, ga, gb, iters=30):
             break
         # a fresh Jacobian at the point: the corrector's (chord) factorization is that of the
         # predictor, and the fold is where this tangent's parameter component vanishes
-        tt = nw.tangent(lay, tr.problem, res.z, res.param, tr.which, _transfer(layout, t, lay))
+        tt = nw.tangent(lay, tr.problem, res.z, res.param, tr.which,
+                        mesh.interpolate_bordered(layout, t, lay))
         g = tt[-1]
         best = (res, lay, err)
         if abs(g) < 1e-9 or abs(sb - sa) < 1e-10 * max(1.0, ds):
@@ -272,6 +201,15 @@ def _locate_fold(tr, layout, z, p, t, ds, ga, gb, iters=30):
                 ga *= 0.5
             side = 1
     return best
+
+
+def _add_fold(tr, lay, t_use, t_new):
+    """Locate the fold inside the step just taken from the current point and add it."""
+    best = _locate_fold(tr, lay, _moved(tr.layout, tr.z, lay), tr.p, t_use, tr.ds, t_use[-1],
+                        t_new[-1])
+    if best is not None:
+        fres, flay, ferr = best
+        tr.add(tr.pack(flay, fres, ferr), "fold")
 
 
 def trace(problem, param_from, param_to, which="kappa", start=None, ds=0.05, ds_min=1e-6,
@@ -316,94 +254,61 @@ def trace(problem, param_from, param_to, which="kappa", start=None, ds=0.05, ds_
         raise ValueError(f"trace: which must be 'kappa' or 'theta' (got {which!r})")
     if param_to == param_from:
         raise ValueError("trace: param_to equals param_from")
-    tr = _Tracer(problem, which, tol, keep)
+    ctl = StepControl(ds_min, ds_max, dparam_max, dU_max, dU_rel, max_turn, max_tangent_turn,
+                      turn_ds_floor, refine_folds, coarsen_every, refine_ahead, coarsen_factor)
+    tr = _Tracer(problem, which, tol, keep, ctl)
     sol = start if start is not None else solve(problem, param_from, which, tol=tol, nodes=nodes)
     if not sol.success:
         return _finish(tr, False, 1, f"start point did not converge: {sol.message}")
     tr.add(sol, "start")
     direction = 1.0 if param_to > param_from else -1.0
-    layout, z, p = sol.layout, sol.z, sol.param
-    t = _start_tangent(problem, layout, z, p, which, direction)
-    rejected = 0
-    last_chord = None
-    U_top = abs(sol.U)
+    tr.layout, tr.z, tr.p = sol.layout, sol.z, sol.param
+    tr.t = _start_tangent(problem, tr.layout, tr.z, tr.p, which, direction)
+    tr.ds, tr.U_top = ds, abs(sol.U)
+    return _walk(tr, param_to, direction, max_steps, time_budget_s)
+
+
+def _walk(tr, param_to, direction, max_steps, time_budget_s):
+    """The predictor-corrector loop of :func:`trace` from the tracer's current point."""
+    ctl = tr.ctl
     t_start = time.perf_counter()
     for k in range(max_steps):
         if time.perf_counter() - t_start > time_budget_s:
-            return _finish(tr, False, 3, f"time budget of {time_budget_s:g} s spent at "
-                           f"param={p:.6g}", k, rejected)
-        res, lay, t_use, err = tr.step(layout, z, p, t, ds)
-        ok = res.success
-        if ok:
-            U_new = res.U
-            dp_ = abs(res.param - p)
-            dU = abs(U_new - tr.points[-1].U)
-            dU_lim = max(dU_max, dU_rel * max(U_top, abs(U_new)))
-            chord = np.array([res.param - p, U_new - tr.points[-1].U])
-            scaled = chord / (dparam_max, dU_lim)
-            turn = _turn(None if last_chord is None else last_chord / (dparam_max, dU_lim),
-                         scaled)
-            if dp_ > dparam_max or dU > dU_lim or (turn > max_turn and np.hypot(*scaled) > 0.02):
-                ok = False
-                ds *= 0.9 * min(dparam_max / max(dp_, 1e-300), dU_lim / max(dU, 1e-300),
-                                0.5 if turn > max_turn else 1.0)
-                rejected += 1
-                if ds < ds_min:
-                    return _finish(tr, False, 1, f"step size underflow at param={p:.6g}", k,
-                                   rejected)
-                continue
-        if not ok:
-            rejected += 1
-            ds *= 0.5
-            if ds < ds_min:
-                return _finish(tr, False, 1, f"step size underflow at param={p:.6g}: {res.message}",
-                               k, rejected)
+            return tr.finish(False, 3, f"time budget of {time_budget_s:g} s spent at "
+                             f"param={tr.p:.6g}", k)
+        res, lay, t_use, err = tr.step(tr.layout, tr.z, tr.p, tr.t, tr.ds)
+        if not res.success:
+            tr.rejected += 1
+            tr.ds *= 0.5
+            if tr.ds < ctl.ds_min:
+                return tr.finish(False, 1, f"step size underflow at param={tr.p:.6g}: "
+                                 f"{res.message}", k)
             continue
-        t_new = nw.tangent(lay, problem, res.z, res.param, which, t_use, lu=res.lu)
-        cos_t = float(np.sum(lay.weights1 * t_new * t_use))     # no BLAS (see nw.tangent)
-        if cos_t < math.cos(max_tangent_turn) and ds > turn_ds_floor:
+        change = tr.change(res)
+        if change.too_far(ctl):
+            tr.ds *= change.shrink(ctl)
+            tr.rejected += 1
+            if tr.ds < ctl.ds_min:
+                return tr.finish(False, 1, f"step size underflow at param={tr.p:.6g}", k)
+            continue
+        t_new = nw.tangent(lay, tr.problem, res.z, res.param, tr.which, t_use, lu=res.lu)
+        if tr.jumped(lay, t_new, t_use):
             # the corrector landed on another branch (near a branch point where two cross) or
             # the step was too long for the curve's bend: retry shorter. Below turn_ds_floor
             # the step is accepted: so close to the last point the corrector cannot reach
             # another branch, and next to a branch point the tangent itself is rough
-            rejected += 1
-            ds *= 0.5
+            tr.rejected += 1
+            tr.ds *= 0.5
             continue
         crossed = (res.param - param_to) * direction >= 0
-        if np.sign(t_new[-1]) != np.sign(t_use[-1]) and refine_folds and not crossed:
-            z_a = mesh.interpolate(layout, z, lay) if lay is not layout else z
-            t_a = t_use
-            best = _locate_fold(tr, lay, z_a, p, t_a, ds, t_a[-1], t_new[-1])
-            if best is not None:
-                fres, flay, ferr = best
-                tr.add(_pack(problem, flay, fres, which, tol, ferr), "fold")
+        if np.sign(t_new[-1]) != np.sign(t_use[-1]) and ctl.refine_folds and not crossed:
+            _add_fold(tr, lay, t_use, t_new)
         if crossed:
-            fin = _land(tr, layout, z, p, lay, res, param_to)
-            return _finish(tr, fin.success, 0 if fin.success else 1,
-                           "reached param_to" if fin.success else fin.message, k + 1, rejected)
-        tr.add(_pack(problem, lay, res, which, tol, err))
-        last_chord = chord
-        U_top = max(U_top, abs(res.U))
-        layout, z, p, t = lay, res.z, res.param, t_new
-        if (k + 1) % coarsen_every == 0:
-            layout, z, changed = mesh.coarsen(problem, lay, z, p, tol, which,
-                                             factor=coarsen_factor)
-            if changed:
-                t = _transfer(lay, t, layout)
-        elif refine_ahead < 1.0 and err > refine_ahead * tol:
-            layout, z, changed, _ = mesh.refine(problem, lay, z, p, refine_ahead * tol, which)
-            if changed:
-                t = _transfer(lay, t, layout)
-        rate_p, rate_U = dp_ / ds, dU / ds
-        # corrector effort: one factorization and a few chord updates is an easy step (the
-        # chord iterations replace Newton's second and third iterations)
-        if res.nfactor <= 1 and res.niter <= 4:
-            ds = min(ds * 1.5, ds_max)
-        elif res.nfactor >= 3 or res.niter >= 8:
-            ds *= 0.7
-        ds = min(ds, 0.9 * dparam_max / max(rate_p, 1e-300),
-                 0.9 * max(dU_max, dU_rel * U_top) / max(rate_U, 1e-300))
-    return _finish(tr, False, 2, "step limit reached", max_steps, rejected)
+            fin = _land(tr, lay, res, param_to)
+            return tr.finish(fin.success, 0 if fin.success else 1,
+                             "reached param_to" if fin.success else fin.message, k + 1)
+        tr.accept(lay, res, err, t_new, change, k)
+    return tr.finish(False, 2, "step limit reached", max_steps)
 
 
 def _turn(a, b):
@@ -417,13 +322,14 @@ def _turn(a, b):
     return math.acos(min(1.0, max(-1.0, (a0 * b0 + a1 * b1) / (na * nb))))
 
 
-def _land(tr, layout, z, p, lay, res, param_to):
-    """Solve exactly at param_to from the two points bracketing it."""
-    za = mesh.interpolate(layout, z, lay) if lay is not layout else z
-    w = (param_to - p) / (res.param - p)
+def _land(tr, lay, res, param_to):
+    """Solve exactly at param_to from the two points bracketing it (the current point and the
+    converged step ``res`` on ``lay``)."""
+    za = _moved(tr.layout, tr.z, lay)
+    w = (param_to - tr.p) / (res.param - tr.p)
     guess = (1 - w) * za + w * res.z
-    r, lay2, _, _, err = _correct(tr.problem, lay, guess, param_to, tr.which, tr.tol)
-    sol = _pack(tr.problem, lay2, r, tr.which, tr.tol, err)
+    r, lay2, _, _, err = correct(tr.problem, lay, guess, param_to, tr.which, tr.tol)
+    sol = tr.pack(lay2, r, err)
     if sol.success:
         tr.add(sol, "end")
     return sol

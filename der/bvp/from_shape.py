@@ -29,8 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from der.bvp.boundary import qmul_left, qmul_right, qrot
-from der.bvp.continuation import BvpSolution, _correct, _pack, default_scales
 from der.bvp.layout import make_layout
+from der.bvp.solution import BvpSolution, correct, default_scales, pack
 
 
 @dataclass
@@ -208,8 +208,8 @@ def reconverge(scene, s, positions, d1, d2, units="SI", tol=None, nodes=None):
     layout = make_layout(problem, meshes, default_scales(problem))
     z = layout.join(Ys)
     kappa = problem.kappa
-    res, lay, _, _, err = _correct(problem, layout, z, kappa, "kappa", tol)
-    sol = _pack(problem, lay, res, "kappa", tol, err)
+    res, lay, _, _, err = correct(problem, layout, z, kappa, "kappa", tol)
+    sol = pack(problem, lay, res, "kappa", err)
     if not sol.success:
         return ReconvergeResult(False, res.status, res.message, float("nan"), float("nan"), sol)
     gap = 0.0

@@ -151,6 +151,11 @@ def interpolate(layout_from, z, layout_to):
     return layout_to.join(out)
 
 
+def interpolate_bordered(layout_from, v, layout_to):
+    """:func:`interpolate` of a vector (n + 1,) with the parameter last (a tangent, a predictor)."""
+    return np.r_[interpolate(layout_from, v[:-1], layout_to), v[-1]]
+
+
 def energy(problem, layout, z, param, which="kappa"):
     """Strain energy of the whole ring, ``U L / (G J)`` (Simpson on every interval)."""
     return diagnose(problem, layout, z, param, which)[1]
