@@ -167,10 +167,40 @@ def hexagon_quarter(alpha, beta, L_over_r=50.0, imperfection=1.0):
                       name=f"hexagon quarter (type I, l1/l2 = {imperfection})")
 
 
+def _check_ring(who, n, corners):
+    if n < 3:
+        raise ValueError(f"{who}: n must be >= 3 (got {n})")
+    if corners not in ("rounded", "rigid"):
+        raise ValueError(f"{who}: corners must be 'rounded' or 'rigid' (got {corners!r})")
+
+
+@dataclass(frozen=True)
+class _RingParts:
+    """What the segments of a full ring of ``n`` edges are made of: the checked signs, the
+    curvature unit ``c`` (kn r per unit kappa), the in-plane curvature ``k0e``, the corner angle
+    ``phi`` and the straight parts' lengths (the factors scale the straight parts)."""
+
+    n: int
+    signs: tuple
+    c: float
+    k0e: float
+    phi: float
+    straight: tuple
+
+    def edge(self, k, xi=None, kind="edge"):
+        """The straight part of edge ``k`` (or a piece of it, of length ``xi``)."""
+        kn = self.signs[k] * self.c
+        return Segment(self.straight[k] if xi is None else xi, self.k0e, kn, kn, kind, k)
+
+    def corner(self, k):
+        """The rounded corner after edge ``k`` (kn ramping to the next edge's)."""
+        nxt = (k + 1) % self.n
+        return Segment(self.phi, 1.0, self.signs[k] * self.c, self.signs[nxt] * self.c, "corner",
+                       nxt)
+
+
 def _ring_parts(who, n, signs, factors, L_over_r, in_plane, corners):
-    """The checked signs and factors of a full ring, the curvature unit ``c``, the in-plane
-    curvature ``k0e``, the corner angle ``phi``, the corner cut and the straight parts' lengths
-    (the factors scale the straight parts)."""
+    """The ``_RingParts`` of a full ring (ValueError for bad signs, factors or corner radius)."""
     signs = _check_signs(signs if signs is not None else (1,) * n, n)
     factors = tuple(float(f) for f in (factors if factors is not None else (1.0,) * n))
     if len(factors) != n or min(factors) <= 0:
@@ -178,8 +208,10 @@ def _ring_parts(who, n, signs, factors, L_over_r, in_plane, corners):
     c = _kn_unit(L_over_r)
     phi = 2 * math.pi / n
     cut = math.tan(phi / 2) if corners == "rounded" else 0.0
-    straight = [(L_over_r - 2 * cut) * f for f in factors]
-    return signs, factors, c, in_plane * c, phi, cut, straight
+    straight = tuple((L_over_r - 2 * cut) * f for f in factors)
+    if min(straight) <= 0:
+        raise ValueError(f"{who}: corner radius too large for the edges")
+    return _RingParts(n, signs, c, in_plane * c, phi, straight)
 
 
 def ring_full(n, alpha, beta, L_over_r=100.0, signs=None, factors=None, corners="rounded",
@@ -193,32 +225,26 @@ def ring_full(n, alpha, beta, L_over_r=100.0, signs=None, factors=None, corners=
     in_plane : in-plane natural curvature of the edges, kappa_0n L / 2 pi (constant).
     Segments: half edge 0, [corner,] edge 1, ..., [corner,] half edge 0.
     """
-    if n < 3:
-        raise ValueError(f"ring_full: n must be >= 3 (got {n})")
-    if corners not in ("rounded", "rigid"):
-        raise ValueError(f"ring_full: corners must be 'rounded' or 'rigid' (got {corners!r})")
-    signs, factors, c, k0e, phi, cut, straight = _ring_parts(
-        "ring_full", n, signs, factors, L_over_r, in_plane, corners)
-    if min(straight) <= 0:
-        raise ValueError("ring_full: corner radius too large for the edges")
+    _check_ring("ring_full", n, corners)
+    r = _ring_parts("ring_full", n, signs, factors, L_over_r, in_plane, corners)
     segs, ifs = [], []
-    joint = Interface() if corners == "rounded" else Interface(_rot_e1(phi))
+    joint = Interface() if corners == "rounded" else Interface(_rot_e1(r.phi))
     for k in range(n + 1):
         e = k % n
-        xi = straight[e] / 2 if k in (0, n) else straight[e]
-        kind = "half-edge" if k in (0, n) else "edge"
-        segs.append(Segment(xi, k0e, signs[e] * c, signs[e] * c, kind, e))
+        if k in (0, n):
+            segs.append(r.edge(e, r.straight[e] / 2, "half-edge"))
+        else:
+            segs.append(r.edge(e))
         if k == n:
             break
         if corners == "rounded":
             ifs.append(Interface())
-            nxt = (k + 1) % n
-            segs.append(Segment(phi, 1.0, signs[e] * c, signs[nxt] * c, "corner", nxt))
+            segs.append(r.corner(e))
         ifs.append(joint)
-    apothem = L_over_r / (2 * math.tan(phi / 2))
+    apothem = L_over_r / (2 * math.tan(r.phi / 2))
     return BvpProblem(tuple(segs), tuple(ifs), "full", alpha, beta, L_over_r, 1.0,
                       gauge_p=(0.0, apothem, 0.0), gauge_q=IDENTITY_Q,
-                      name=f"full ring (n = {n}, {corners}, signs {signs})")
+                      name=f"full ring (n = {n}, {corners}, signs {r.signs})")
 
 
 def ring_bending(n, alpha, beta, L_over_r=100.0, signs=None, factors=None, corners="rounded",
@@ -230,61 +256,75 @@ def ring_bending(n, alpha, beta, L_over_r=100.0, signs=None, factors=None, corne
     other is a load interface (``Interface.load``). ``load="bend"``, ``theta = 0``; the natural
     curvatures and factors are as in :func:`ring_full`.
     """
-    if n < 3:
-        raise ValueError(f"ring_bending: n must be >= 3 (got {n})")
-    if corners not in ("rounded", "rigid"):
-        raise ValueError(f"ring_bending: corners must be 'rounded' or 'rigid' (got {corners!r})")
+    _check_ring("ring_bending", n, corners)
     if at not in ("edges", "corners"):
         raise ValueError(f"ring_bending: at must be 'edges' or 'corners' (got {at!r})")
     a, b = (int(p) % n for p in points)
     if a == b:
         raise ValueError(f"ring_bending: the two load points coincide ({points!r})")
-    signs, factors, c, k0e, phi, cut, straight = _ring_parts(
-        "ring_bending", n, signs, factors, L_over_r, in_plane, corners)
-    if min(straight) <= 0:
-        raise ValueError("ring_bending: corner radius too large for the edges")
-    joint = _rot_e1(phi)
-    # the ring from corner 0 as pieces (segment, rotation of the joint after it)
+    r = _ring_parts("ring_bending", n, signs, factors, L_over_r, in_plane, corners)
+    segs, rots, closure, load_after = _cut_ring(_pieces(r, corners), _load_point(a, n, at, corners),
+                                                _load_point(b, n, at, corners))
+    ifs = [Interface(q) for q in rots[:-1]]
+    prob = BvpProblem(tuple(segs), tuple(ifs), "full", alpha, beta, L_over_r, 1.0,
+                      load="free", gauge_p=(0.0, 0.0, 0.0), gauge_q=IDENTITY_Q, closure=closure,
+                      name=f"bent ring (n = {n}, {corners}, signs {r.signs}, at {at} {a}, {b})")
+    # D: the flat frame right of the load interface (rotation about e1 by the in-plane angle)
+    ang = sum(s.k0 * s.xi for s in segs[:load_after + 1])
+    ang += sum(2 * math.atan2(q[1], q[0]) for q in rots[:load_after + 1])
+    ifs[load_after] = Interface(rots[load_after], _rot_e1(ang))
+    return replace(prob, interfaces=tuple(ifs), load="bend")
+
+
+def _pieces(r, corners):
+    """The ring from corner 0 as pieces (segment, rotation of the joint after it)."""
+    joint = _rot_e1(r.phi)
     pieces = []
-    for k in range(n):
-        nxt = (k + 1) % n
+    for k in range(r.n):
         if corners == "rounded":
-            pieces.append((Segment(straight[k], k0e, signs[k] * c, signs[k] * c, "edge", k),
-                           IDENTITY_Q))
-            pieces.append((Segment(phi, 1.0, signs[k] * c, signs[nxt] * c, "corner", nxt),
-                           IDENTITY_Q))
+            pieces.append((r.edge(k), IDENTITY_Q))
+            pieces.append((r.corner(k), IDENTITY_Q))
         else:
-            pieces.append((Segment(straight[k], k0e, signs[k] * c, signs[k] * c, "edge", k),
-                           joint))
+            pieces.append((r.edge(k), joint))
+    return pieces
 
-    def cut_at(k):
-        """(piece index, fraction) of load point k."""
-        if at == "edges":
-            return (2 * k if corners == "rounded" else k), 0.5
-        if corners == "rounded":
-            return 2 * ((k - 1) % n) + 1, 0.5
-        return k, 0.0                            # just after joint k: the start of edge k
 
-    def split(seg, f):
-        cm = seg.cn_a + (seg.cn_b - seg.cn_a) * f
-        kind = "half-" + seg.kind
-        return (Segment(seg.xi * f, seg.k0, seg.cn_a, cm, kind, seg.edge),
-                Segment(seg.xi * (1 - f), seg.k0, cm, seg.cn_b, kind, seg.edge))
+def _load_point(k, n, at, corners):
+    """(piece index, fraction) of load point ``k`` in the pieces of :func:`_pieces`."""
+    if at == "edges":
+        return (2 * k if corners == "rounded" else k), 0.5
+    if corners == "rounded":
+        return 2 * ((k - 1) % n) + 1, 0.5
+    return k, 0.0                            # just after joint k: the start of edge k
 
-    (ia, fa), (ib, fb) = cut_at(a), cut_at(b)
+
+def _split(seg, f):
+    """Segment ``seg`` cut at fraction ``f`` into two (kn ramps cut likewise)."""
+    cm = seg.cn_a + (seg.cn_b - seg.cn_a) * f
+    kind = "half-" + seg.kind
+    return (Segment(seg.xi * f, seg.k0, seg.cn_a, cm, kind, seg.edge),
+            Segment(seg.xi * (1 - f), seg.k0, cm, seg.cn_b, kind, seg.edge))
+
+
+def _cut_ring(pieces, start, load):
+    """The ring's segments from load point ``start`` round to it again, cut at load point
+    ``load`` (both ``(piece index, fraction)``). Returns the segments, the rotation of the joint
+    after each, the closure (the joint the ring ends at, or the identity) and the index of the
+    segment just before the load point."""
+    (ia, fa), (ib, fb) = start, load
     order = [(ia + i) % len(pieces) for i in range(len(pieces))]
     segs, rots, closure = [], [], IDENTITY_Q
     load_after = None
     for idx in order:
         seg, rot = pieces[idx]
         if idx == ia and fa > 0:                 # the ring starts inside this piece
-            first, second = split(seg, fa)
+            first, second = _split(seg, fa)
             segs.append(second)
             rots.append(rot)
             tail = first
             continue
         if idx == ib and fb > 0:
-            left, right = split(seg, fb)
+            left, right = _split(seg, fb)
             segs.append(left)
             rots.append(IDENTITY_Q)
             load_after = len(segs) - 1
@@ -300,16 +340,7 @@ def ring_bending(n, alpha, beta, L_over_r=100.0, signs=None, factors=None, corne
         rots.append(IDENTITY_Q)
     else:
         closure = rots[-1]                       # the ring ends at joint a: q(0) = q(L) * joint
-    ifs = [Interface(r) for r in rots[:-1]]
-    gauge_p = (0.0, 0.0, 0.0)
-    prob = BvpProblem(tuple(segs), tuple(ifs), "full", alpha, beta, L_over_r, 1.0,
-                      load="free", gauge_p=gauge_p, gauge_q=IDENTITY_Q, closure=closure,
-                      name=f"bent ring (n = {n}, {corners}, signs {signs}, at {at} {a}, {b})")
-    # D: the flat frame right of the load interface (rotation about e1 by the in-plane angle)
-    ang = sum(s.k0 * s.xi for s in segs[:load_after + 1])
-    ang += sum(2 * math.atan2(r[1], r[0]) for r in rots[:load_after + 1])
-    ifs[load_after] = Interface(rots[load_after], _rot_e1(ang))
-    return replace(prob, interfaces=tuple(ifs), load="bend")
+    return segs, rots, closure, load_after
 
 
 def flat_state(problem, meshes):
