@@ -7,8 +7,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from der.output.annotate import frame_labels, param_label
 from der.output.frames import synthetic_frame
-from der.output.render import fit_view, frame_labels, param_label
+from der.output.render_scene import fit_view
 
 SIZE = (320, 240)
 FIELDS = {"scene": "square-I", "param_name": "curvature.out_of_plane", "param": 0.5,

@@ -26,33 +26,29 @@ Rendering is off screen through VTK's EGL window (Mesa) when there is no X displ
 checks in a subprocess that a tiny scene renders to a non-blank image, and raises
 :class:`RuntimeError` with the reason if it does not (so a broken GL stack never crashes the run).
 pyvista and Pillow are imported inside the functions.
+
+Here: the rendering check, the two plotters of a picture and the public functions. What is drawn
+and the camera are in :mod:`der.output.render_scene`, the labels and the colour bar in
+:mod:`der.output.annotate`, the GIF palette in :mod:`der.output.gif`.
 """
 from __future__ import annotations
 
 import functools
 import logging
-import math
 import os
 import shutil
 import subprocess
 import sys
-from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
-from der.output.frames import RingFrame
+from der.output.annotate import CMAP, LOAD_COLOUR, annotate, frame_labels, paste_inset
+from der.output.gif import write_gif
+from der.output.render_scene import (INSET, apply_camera, centred, colour_range, fit_view,
+                                     frames_of, loaded_mesh, strip_mesh)
 
 log = logging.getLogger(__name__)
-
-ENERGY_LABEL = "strain-energy density (J/m)"
-CMAP = "viridis"
-LOAD_COLOUR = (214, 39, 40)
-_ELEVATION_DEG = math.degrees(math.atan(1 / math.sqrt(2)))      # isometric: 35.26 deg
-_AZIMUTH_DEG = -55.0
-
-# layout, as fractions of the window height (top band: labels, bottom band: colour bar)
-_TOP, _BOTTOM, _INSET = 0.17, 0.15, 0.30
 
 _CHECK = """
 import pyvista as pv
@@ -94,256 +90,6 @@ def check_rendering() -> str:
     return f"{words[0]} (VTK off-screen)"
 
 
-# ----------------------------------------------------------------------------- labels
-
-def param_label(fields: dict) -> str | None:
-    """The path parameter of a frame in the paper's quantities, or None without one.
-
-    ``param_name`` ``"curvature.out_of_plane"`` / ``"curvature.in_plane"``: ``param`` is
-    ``κ_n L/2π`` / ``κ_0 L/2π``; ``"bending"``: ``param`` is Θ in radians, shown as ``Θ/π``;
-    ``"time"``: seconds; anything else is shown by its name.
-    """
-    name, value = fields.get("param_name"), fields.get("param")
-    if name is None or value is None or isinstance(value, str):
-        return None
-    if name in ("curvature.out_of_plane", "curvature.in_plane"):
-        from der.output.plots import param_symbol
-
-        return f"{param_symbol(name)} = {value:.3f}"
-    if name == "bending":
-        return f"Θ/π = {value / math.pi:.3f}"
-    if name == "time":
-        return f"t = {value:.4g} s"
-    return f"{name} = {value:.4g}"
-
-
-def frame_labels(fields: dict, title=None) -> list[str]:
-    """The text lines of a picture: title (default: the scene name), parameter, energy,
-    stability; lines without data are left out."""
-    lines = []
-    head = title if title is not None else fields.get("scene")
-    if head:
-        lines.append(str(head))
-    p = param_label(fields)
-    if p:
-        lines.append(p)
-    if isinstance(fields.get("U_L_GJ"), (int, float)):
-        lines.append(f"U L/GJ = {fields['U_L_GJ']:.4f}")
-    stable, index = fields.get("stable"), fields.get("index")
-    if stable is True:
-        lines.append("stable")
-    elif stable is False:
-        lines.append("unstable" + (f", index {index}" if index is not None else ""))
-    elif index is not None:
-        lines.append(f"index {index}")
-    return lines
-
-
-@functools.lru_cache(maxsize=4)
-def _font(size, bold=False):
-    """DejaVu Sans (Greek letters, subscripts) at ``size`` px, from the system or matplotlib."""
-    from PIL import ImageFont
-
-    name = "DejaVuSans-Bold.ttf" if bold else "DejaVuSans.ttf"
-    candidates = [Path("/usr/share/fonts/truetype/dejavu") / name]
-    try:
-        import matplotlib
-
-        candidates.append(Path(matplotlib.get_data_path()) / "fonts" / "ttf" / name)
-    except ImportError:
-        pass
-    for c in candidates:
-        if c.exists():
-            return ImageFont.truetype(str(c), size)
-    return ImageFont.load_default(size)
-
-
-def _draw_text(draw, xy, text, size, bold=False, fill=(0, 0, 0)):
-    """Draw ``text`` at ``xy`` (top left); ``_x`` sets the one character x as a subscript.
-    Returns the width drawn."""
-    x, y = xy
-    font, small = _font(size, bold), _font(max(int(size * 0.7), 6), bold)
-    parts = text.split("_")
-    for i, part in enumerate(parts):
-        if i > 0 and part:
-            draw.text((x, y + 0.42 * size), part[0], font=small, fill=fill)
-            x += draw.textlength(part[0], font=small)
-            part = part[1:]
-        draw.text((x, y), part, font=font, fill=fill)
-        x += draw.textlength(part, font=font)
-    return x - xy[0]
-
-
-# ----------------------------------------------------------------------------- data
-
-def _frames_of(item) -> list[RingFrame]:
-    """RingFrame(s) of a frame, a state or block file, a ``.pvd`` (all timesteps) or a list."""
-    from der.output.vtk import read_frame, read_pvd
-
-    if isinstance(item, RingFrame):
-        return [item]
-    if isinstance(item, (str, Path)):
-        path = Path(item)
-        if path.suffix == ".pvd":
-            return [read_frame(p) for _, p in read_pvd(path)]
-        return [read_frame(path)]
-    return [f for it in item for f in _frames_of(it)]
-
-
-def _centroid(nodes):
-    """The centreline's centroid by length (mean of edge midpoints weighted by edge length)."""
-    e = np.roll(nodes, -1, axis=0) - nodes
-    w = np.linalg.norm(e, axis=1)
-    return ((nodes + 0.5 * e) * w[:, None]).sum(0) / w.sum()
-
-
-def _prepared(frame, section_scale):
-    """The frame moved to its centroid, its section scaled by ``section_scale``."""
-    return replace(frame, nodes=frame.nodes - _centroid(frame.nodes),
-                   width=frame.width * section_scale, height=frame.height * section_scale)
-
-
-def _strip_mesh(frame, size, tube=False):
-    """The strip quads (cell data energy_density), or a tube round the centreline (without a
-    section, or with ``tube``: the top view, where a strip seen edge-on would be a hairline)."""
-    import pyvista as pv
-
-    from der.output.vtk import centreline_block, strip_block
-
-    if frame.width > 0 and frame.height > 0 and not tube:
-        b = strip_block(frame)
-        mesh = pv.PolyData(b.points, faces=np.hstack([np.full((len(b.cells), 1), 4),
-                                                      b.cells]).ravel())
-        mesh.cell_data["energy_density"] = b.cell_data["energy_density"]
-        return mesh
-    b = centreline_block(frame)
-    lines = pv.PolyData(b.points, lines=np.hstack([np.full((len(b.cells), 1), 2),
-                                                   b.cells]).ravel())
-    lines.cell_data["energy_density"] = b.cell_data["energy_density"]
-    return lines.tube(radius=(0.014 if tube else 0.008) * size, n_sides=16)
-
-
-def _loaded_mesh(frame, size):
-    """Red frames round the loaded cross-sections (at the loaded edges' midpoints), or None."""
-    import pyvista as pv
-
-    edges = np.flatnonzero(frame.loaded)
-    if not len(edges):
-        return None
-    a = 0.5 * max(2.5 * frame.height, 0.07 * size)        # half sizes of the drawn frame
-    b = 0.5 * max(2.5 * frame.width, 0.07 * size)
-    signs = np.array([[-1, -1], [-1, 1], [1, 1], [1, -1]], dtype=float)
-    nxt = np.roll(frame.nodes, -1, axis=0)
-    pts, lines = [], []
-    for k, j in enumerate(edges):
-        mid = 0.5 * (frame.nodes[j] + nxt[j])
-        pts.append(mid + a * signs[:, :1] * frame.d1[j] + b * signs[:, 1:] * frame.d2[j])
-        lines.append([5, 4 * k, 4 * k + 1, 4 * k + 2, 4 * k + 3, 4 * k])
-    mesh = pv.PolyData(np.vstack(pts), lines=np.hstack(lines))
-    return mesh.tube(radius=0.006 * size, n_sides=10)
-
-
-def _clim(frames, clim=None):
-    if clim is not None:
-        return tuple(clim)
-    lo = min(float(f.energy_density.min()) for f in frames)
-    hi = max(float(f.energy_density.max()) for f in frames)
-    if not hi > lo:
-        pad = max(abs(hi), 1e-12) * 1e-3
-        lo, hi = lo - pad, hi + pad
-    return (lo, hi)
-
-
-# ----------------------------------------------------------------------------- camera
-
-@dataclass
-class View:
-    """A camera fixed over an animation (every frame centred on its centroid at the origin).
-
-    ``normal`` is the best-fit plane's normal (up in the picture), ``view`` the unit vector
-    towards the camera, ``up`` and ``right`` the picture's axes, ``focal`` the focal point,
-    ``parallel_scale`` half the picture's height (m), ``floor`` the floor's height along
-    ``normal``, ``radius`` the largest distance of the ring from its centroid in the plane,
-    ``top_up`` the up axis of the top view.
-    """
-
-    normal: np.ndarray
-    view: np.ndarray
-    up: np.ndarray
-    right: np.ndarray
-    focal: np.ndarray
-    parallel_scale: float
-    floor: float
-    radius: float
-    top_up: np.ndarray
-
-    def camera(self):
-        """Position, focal point, up and parallel scale of the main camera."""
-        d = 10.0 * (self.parallel_scale + self.radius)
-        return self.focal + d * self.view, self.focal, self.up, self.parallel_scale
-
-    def top_camera(self):
-        """The top view's camera: down the normal, fitted to the ring's in-plane extent."""
-        d = 10.0 * self.radius
-        return d * self.normal, np.zeros(3), self.top_up, 1.08 * self.radius
-
-
-def fit_view(points, window_size, margin=1.04) -> View:
-    """The fixed camera of :mod:`der.output.render` for ``points`` (all frames, centred).
-
-    The plane's normal is the principal axis of least spread, signed so that its largest
-    component is positive (a ring in the x-y plane is seen from +z); the in-plane axes come from
-    the global axis least aligned with it (so a square or a circle is seen from the same side in
-    every render). The ring and its floor fill the band between the labels (top) and the colour
-    bar (bottom); the centroid stays on the band's vertical centre line.
-    """
-    p = np.asarray(points, dtype=float)
-    _, _, vt = np.linalg.svd(p - p.mean(0), full_matrices=False)
-    n = vt[2]
-    if n[np.argmax(np.abs(n))] < 0:
-        n = -n
-    g = np.eye(3)[np.argmin(np.abs(n))]
-    a1 = g - (g @ n) * n
-    a1 /= np.linalg.norm(a1)
-    a2 = np.cross(n, a1)
-    el, az = np.radians(_ELEVATION_DEG), np.radians(_AZIMUTH_DEG)
-    view = np.cos(el) * (np.cos(az) * a1 + np.sin(az) * a2) + np.sin(el) * n
-    up = n - (n @ view) * view
-    up /= np.linalg.norm(up)
-    right = np.cross(up, view)
-    h = p @ n
-    inplane = p - h[:, None] * n
-    radius = float(np.linalg.norm(inplane, axis=1).max())
-    floor = float(h.min()) - 0.15 * radius
-    # what must fit: the ring and its floor disc (a circle of 1.1 radius at the floor height)
-    phi = np.linspace(0, 2 * np.pi, 73)
-    disc = 1.1 * radius * (np.cos(phi)[:, None] * a1 + np.sin(phi)[:, None] * a2) + floor * n
-    allp = np.vstack([p, disc])
-    px, py = allp @ right, allp @ up
-    w, hgt = window_size
-    band = 1.0 - _TOP - _BOTTOM
-    half = margin * max((py.max() - py.min()) / (2 * band), np.abs(px).max() * hgt / w, 1e-9)
-    # vertical: the drawing's middle on the band's middle; horizontal: centroid in the middle
-    mid_band = 0.5 * (_BOTTOM - _TOP)                # band centre relative to window centre
-    cy = 0.5 * (py.max() + py.min()) - mid_band * 2 * half
-    # the top view as the main camera would see it from straight above: far side up
-    back = view - (view @ n) * n
-    return View(normal=n, view=view, up=up, right=right, focal=cy * up, parallel_scale=half,
-                floor=floor, radius=radius, top_up=-back / np.linalg.norm(back))
-
-
-def _apply(pl, camera):
-    pos, focal, up, scale = camera
-    pl.enable_parallel_projection()
-    pl.camera.position = tuple(pos)
-    pl.camera.focal_point = tuple(focal)
-    pl.camera.up = tuple(up)
-    pl.camera.parallel_scale = scale
-    pl.reset_camera_clipping_range()
-
-
-# ----------------------------------------------------------------------------- drawing
-
 def _plotter(window_size):
     check_rendering()
     import pyvista as pv
@@ -366,7 +112,7 @@ class _Renderer:
 
         self.view, self.size, self.clim = view, tuple(window_size), clim
         self.main = _plotter(self.size)
-        side = round(_INSET * self.size[1])
+        side = round(INSET * self.size[1])
         self.top = _plotter((side, side)) if inset else None
         n = view.normal
         disc = pv.Disc(center=view.floor * n, inner=0.0, outer=1.1 * view.radius, normal=n,
@@ -376,10 +122,10 @@ class _Renderer:
         self.shadow_offset = (view.floor + 1e-3 * view.radius) * n
 
     def _draw(self, pl, frame, size, shadow):
-        strip = _strip_mesh(frame, size, tube=not shadow)
+        strip = strip_mesh(frame, size, tube=not shadow)
         pl.add_mesh(strip, name="strip", scalars="energy_density", preference="cell",
                     cmap=CMAP, clim=self.clim, show_scalar_bar=False, **_SURFACE)
-        loaded = _loaded_mesh(frame, size)
+        loaded = loaded_mesh(frame, size)
         if loaded is not None:
             pl.add_mesh(loaded, name="loaded", color=np.array(LOAD_COLOUR) / 255,
                         smooth_shading=True, ambient=0.3)
@@ -396,13 +142,13 @@ class _Renderer:
         """The RGB image (H, W, 3) of one (centred) frame with its labels."""
         size = self.view.radius
         self._draw(self.main, frame, size, shadow=True)
-        _apply(self.main, self.view.camera())
+        apply_camera(self.main, self.view.camera())
         img = _screenshot(self.main)
         if self.top is not None:
             self._draw(self.top, frame, size, shadow=False)
-            _apply(self.top, self.view.top_camera())
-            img = _paste_inset(img, _screenshot(self.top))
-        return _annotate(img, labels, self.clim, bool(np.any(frame.loaded)))
+            apply_camera(self.top, self.view.top_camera())
+            img = paste_inset(img, _screenshot(self.top))
+        return annotate(img, labels, self.clim, bool(np.any(frame.loaded)))
 
     def close(self):
         self.main.close()
@@ -417,85 +163,9 @@ def _screenshot(pl):
     return np.ascontiguousarray(img[:, :, :3])
 
 
-def _paste_inset(img, inset):
-    """The top view in the upper right corner, framed, captioned "top view" below."""
-    from PIL import Image, ImageDraw
-
-    h, w = img.shape[:2]
-    pad = max(int(0.015 * h), 2)
-    canvas = Image.fromarray(img)
-    s = inset.shape[0]
-    x0, y0 = w - s - pad, pad
-    canvas.paste(Image.fromarray(inset), (x0, y0))
-    d = ImageDraw.Draw(canvas)
-    d.rectangle([x0 - 1, y0 - 1, x0 + s, y0 + s], outline=(150, 150, 150), width=1)
-    fs = max(int(0.026 * h), 8)
-    d.text((x0 + 0.5 * s, y0 + s + 0.3 * fs), "top view", font=_font(fs), fill=(90, 90, 90),
-           anchor="ma")
-    return np.asarray(canvas)
-
-
-def _colour_table(n=256):
-    import pyvista as pv
-
-    lut = pv.LookupTable(cmap=CMAP, n_values=n)
-    return np.asarray(lut.values[:, :3], dtype=np.uint8)
-
-
-def _ticks(lo, hi, n=5):
-    """Round tick values inside [lo, hi]."""
-    span = hi - lo
-    step = 10 ** math.floor(math.log10(span / n))
-    for m in (1, 2, 2.5, 5, 10):
-        if span / (m * step) <= n:
-            step *= m
-            break
-    first = math.ceil(lo / step - 1e-9) * step
-    return [first + i * step for i in range(int((hi - first) / step + 1e-9) + 1)]
-
-
-def _annotate(img, labels, clim, loaded):
-    """Labels (upper left), colour bar (bottom), legend of the loaded sections."""
-    from PIL import Image, ImageDraw
-
-    h, w = img.shape[:2]
-    canvas = Image.fromarray(img)
-    d = ImageDraw.Draw(canvas)
-    fs = max(round(0.036 * h), 8)
-    x, y = int(0.025 * w), int(0.022 * h)
-    for i, line in enumerate(labels):
-        size = round(fs * 1.15) if i == 0 else fs
-        _draw_text(d, (x, y), line, size, bold=(i == 0))
-        y += int(1.3 * size)
-    if loaded:
-        s = int(0.7 * fs)
-        d.rectangle([x, y + 0.25 * fs, x + s, y + 0.25 * fs + s], outline=LOAD_COLOUR,
-                    width=max(s // 4, 2))
-        _draw_text(d, (x + 1.6 * s, y), "loaded cross-sections", fs, fill=LOAD_COLOUR)
-    # colour bar
-    bw, bh = int(0.5 * w), max(int(0.028 * h), 4)
-    bx, by = (w - bw) // 2, h - int(0.085 * h) - bh
-    table = _colour_table()
-    bar = table[np.linspace(0, len(table) - 1, bw).astype(int)]
-    canvas.paste(Image.fromarray(np.repeat(bar[None], bh, axis=0)), (bx, by))
-    d.rectangle([bx - 1, by - 1, bx + bw, by + bh], outline=(60, 60, 60), width=1)
-    tfs = max(round(0.028 * h), 7)
-    d.text((w // 2, by - 0.35 * tfs), ENERGY_LABEL, font=_font(tfs), fill=(0, 0, 0),
-           anchor="md")
-    lo, hi = clim
-    for t in _ticks(lo, hi):
-        tx = bx + (t - lo) / (hi - lo) * (bw - 1)
-        d.line([tx, by + bh, tx, by + bh + 0.25 * tfs], fill=(60, 60, 60), width=1)
-        d.text((tx, by + bh + 0.35 * tfs), f"{t:.3g}", font=_font(tfs), fill=(0, 0, 0),
-               anchor="ma")
-    return np.asarray(canvas)
-
-
-# ----------------------------------------------------------------------------- public
-
 def _sequence(items, window_size, title, clim, section_scale, inset):
     """Yield one RGB image per frame, camera, scale and colour range fixed over all frames."""
-    frames = [_prepared(f, section_scale) for f in _frames_of(items)]
+    frames = [centred(f, section_scale) for f in frames_of(items)]
     if not frames:
         raise ValueError("no frames to render")
     from der.output.vtk import strip_corners
@@ -503,7 +173,7 @@ def _sequence(items, window_size, title, clim, section_scale, inset):
     pts = np.vstack([strip_corners(f).reshape(-1, 3) if f.width > 0 else f.nodes
                      for f in frames])
     view = fit_view(pts, window_size)
-    r = _Renderer(view, window_size, _clim(frames, clim), inset)
+    r = _Renderer(view, window_size, colour_range(frames, clim), inset)
     try:
         for f in frames:
             yield r.image(f, frame_labels(f.fields, title))
@@ -549,58 +219,7 @@ def render_gif(pvd, gif, fps=15, window_size=(800, 600), title=None, clim=None,
     Camera, scale and colour range are fixed over all frames; each frame is labelled from its
     own field data. Other parameters as in :func:`render_png`. Returns the path.
     """
-
-    frames, palette = [], None
-    for img in _sequence(pvd, window_size, title, clim, section_scale, inset):
-        if palette is None:
-            palette = _palette(img)
-        frames.append(_to_palette(img, palette))
-    path = Path(gif)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    frames[0].save(path, save_all=True, append_images=frames[1:],
-                   duration=max(round(1000 / fps), 20), loop=0)
-    return path
-
-
-def _palette(img):
-    """One GIF palette (K, 3) for all frames (no flicker): 250 colours of the first frame and of the
-    colour map at several shading levels (colours later frames may reach), plus the exact
-    white, black, greys and red of background, text, floor and load marks."""
-    from PIL import Image
-
-    source = np.vstack([img, _colormap_swatch(img.shape[1])])
-    pal = Image.fromarray(source).quantize(colors=250, method=Image.Quantize.MEDIANCUT)
-    exact = [(255, 255, 255), (0, 0, 0), (60, 60, 60), (90, 90, 90), (150, 150, 150),
-             LOAD_COLOUR]
-    return np.array(pal.getpalette()[:3 * 250] + [c for rgb in exact for c in rgb],
-                    dtype=np.int32).reshape(-1, 3)
-
-
-def _to_palette(img, palette):
-    """``img`` as a "P" image of ``palette`` (K, 3), each pixel its nearest colour (exactly;
-    Pillow's own mapping is approximate and greys the white background)."""
-    from PIL import Image
-
-    h, w = img.shape[:2]
-    flat = img.reshape(-1, 3).astype(np.int32)
-    codes = (flat[:, 0] << 16) | (flat[:, 1] << 8) | flat[:, 2]
-    uniq, inverse = np.unique(codes, return_inverse=True)
-    rgb = np.stack([uniq >> 16, (uniq >> 8) & 255, uniq & 255], axis=1)
-    nearest = np.empty(len(uniq), dtype=np.uint8)
-    for a in range(0, len(uniq), 4096):
-        d = ((rgb[a:a + 4096, None, :] - palette[None, :, :]) ** 2).sum(-1)
-        nearest[a:a + 4096] = d.argmin(1)
-    out = Image.fromarray(nearest[inverse.ravel()].reshape(h, w), mode="P")
-    out.putpalette(palette.astype(np.uint8).ravel().tolist())
-    return out
-
-
-def _colormap_swatch(width, levels=(0.3, 0.45, 0.6, 0.75, 0.9, 1.0, 1.1)):
-    """An RGB image of the colour map at several brightness levels, ``width`` pixels wide."""
-    rgb = _colour_table().astype(float)
-    rgb = rgb[np.linspace(0, len(rgb) - 1, width).astype(int)]
-    rows = [np.clip(rgb * lev, 0, 255) for lev in levels for _ in range(4)]
-    return np.stack(rows).astype(np.uint8)
+    return write_gif(_sequence(pvd, window_size, title, clim, section_scale, inset), gif, fps)
 
 
 def render_mp4(pvd, path, fps=30, window_size=(1200, 900), title=None, clim=None,
