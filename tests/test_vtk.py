@@ -15,14 +15,13 @@ from der.output.frames import (
 )
 from der.output.vtk import (
     AnimationWriter,
-    edge_tangents,
     read_frame,
     read_pvd,
     read_pvd_blocks,
-    strip_corners,
     write_pvd,
     write_state,
 )
+from der.output.vtk_blocks import edge_tangents, strip_corners
 
 FIELDS = {"scene": "square-I", "param_name": "curvature.out_of_plane", "param": 0.5,
           "U_L_GJ": 5.2869, "stable": False, "index": 2, "note": ""}

@@ -168,7 +168,7 @@ def _sequence(items, window_size, title, clim, section_scale, inset):
     frames = [centred(f, section_scale) for f in frames_of(items)]
     if not frames:
         raise ValueError("no frames to render")
-    from der.output.vtk import strip_corners
+    from der.output.vtk_blocks import strip_corners
 
     pts = np.vstack([strip_corners(f).reshape(-1, 3) if f.width > 0 else f.nodes
                      for f in frames])

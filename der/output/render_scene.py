@@ -54,7 +54,7 @@ def strip_mesh(frame, size, tube=False):
     section, or with ``tube``: the top view, where a strip seen edge-on would be a hairline)."""
     import pyvista as pv
 
-    from der.output.vtk import centreline_block, strip_block
+    from der.output.vtk_blocks import centreline_block, strip_block
 
     if frame.width > 0 and frame.height > 0 and not tube:
         b = strip_block(frame)
