@@ -122,8 +122,8 @@ def bvp_guess_from_der(problem, ring, model, state, nodes=None):
     """BVP layout and unknowns ``z`` interpolated from a DER state (see module docstring).
 
     Returns a ``SimpleNamespace(layout, z)`` usable as ``der.bvp.solve(..., guess=...)``."""
-    from der.bvp import collocation as col
-    from der.bvp.continuation import default_scales
+    from der.bvp.layout import make_layout
+    from der.bvp.solution import default_scales
 
     Lr = problem.L_over_r
     d1, d2, t, _ = state.directors()
@@ -156,7 +156,7 @@ def bvp_guess_from_der(problem, ring, model, state, nodes=None):
     if nodes is None:
         nodes = 8
     Ys = []
-    from der.bvp.continuation import initial_layout
+    from der.bvp.solution import initial_layout
 
     lay0 = initial_layout(problem, nodes)
     qprev = np.array([1.0, 0.0, 0.0, 0.0])
@@ -184,7 +184,7 @@ def bvp_guess_from_der(problem, ring, model, state, nodes=None):
     # gauge: exactly the identity frame and gauge position at s = 0
     Ys[0][0, 9:13] = problem.gauge_q
     Ys[0][0, 6:9] = gp
-    lay = col.make_layout(problem, lay0.meshes, default_scales(problem))
+    lay = make_layout(problem, lay0.meshes, default_scales(problem))
     return SimpleNamespace(layout=lay, z=lay.join(Ys))
 
 
@@ -277,14 +277,8 @@ def _bvp_quaternions(sol, s):
 ZERO_ENERGY = 1e-9    # U L / GJ below this is a stress-free state: relative error undefined
 
 
-def _finite(x):
-    return x is not None and math.isfinite(x)
-
-
 def fit_order(h, err):
     """Least-squares slope of log err against log h; None with fewer than two usable points."""
-    h, err = np.asarray(h, float), np.asarray(err, float)
-    ok = np.isfinite(h) & np.isfinite(err) & (h > 0) & (err > 0)
-    if ok.sum() < 2:
-        return None
-    return float(np.polyfit(np.log(h[ok]), np.log(err[ok]), 1)[0])
+    from der.output.plots import fit_order as slope
+
+    return slope(h, err, empty=None)
