@@ -1,24 +1,13 @@
 """Numba kernels of the self-contact barrier of a closed rod (Incremental Potential Contact style).
 
 Plain arrays in and out, as in :mod:`der.kernels.rod`. The rod is a chain of capsules of
-diameter ``d``: edge ``i`` joins node ``i`` to node ``(i + 1) % N``. For a pair of edges
-``(p0, p1)``, ``(q0, q1)`` the distance ``D`` between the two segments is
-
-    D^2 = min over (sigma, tau) in [0, 1]^2 of |w|^2,  w = p0 + sigma a - q0 - tau b,
-
-``a = p1 - p0``, ``b = q1 - q0``. The minimiser lies in the interior of the square (edge-edge,
-both parameters free), on one of its sides (point-edge, one free) or at a corner (point-point,
-none free); on each of these *distance types* ``D^2`` is the smooth unclamped line/point
-distance, as IPC (Li et al. 2020) treats it. Its gradient is ``2 c_k w`` on node ``k`` with
-``c = (1 - sigma, sigma, -(1 - tau), -tau)`` (the stationarity of the free parameters removes
-their terms), and its Hessian the Schur complement ``f_XX - f_Xy f_yy^-1 f_yX`` of the free
-parameters ``y`` (implicit function theorem), exact on each type.
-
-Near-parallel edges: when ``|a x b|^2 <= PARALLEL_EPS |a|^2 |b|^2`` the edge-edge type is not used
-and the minimum is taken over the four sides of the square (point-edge or point-point). For
-exactly parallel edges this is exact; for an angle ``phi`` below ``1e-5`` the distance so found
-exceeds the true one by at most ``phi^2 l^2 / (8 D)`` (a relative ``1e-10`` when ``l ~ D``), and
-the edge-edge Hessian, whose conditioning is ``1 / phi^2``, is never formed there.
+diameter ``d``: edge ``i`` joins node ``i`` to node ``(i + 1) % N``. The distance ``D`` of two
+segments, its closest-point parameters ``(sigma, tau)`` and its *distance type* (which of them
+are free) come from :mod:`der.kernels.contact_distance`; on each type ``D^2`` is the smooth
+unclamped line/point distance, as IPC (Li et al. 2020) treats it. Its gradient is ``2 c_k w`` on
+node ``k`` with ``c = (1 - sigma, sigma, -(1 - tau), -tau)`` (the stationarity of the free
+parameters removes their terms), and its Hessian the Schur complement ``f_XX - f_Xy f_yy^-1
+f_yX`` of the free parameters ``y`` (implicit function theorem), exact on each type.
 
 Barrier on the gap ``g = D - d`` with activation distance ``dhat`` (IPC's C2 clamped log):
 
@@ -33,105 +22,22 @@ end), which is where stacked layers of a ring sit, and their edge-edge Hessian g
 ``D / phi^2`` at a small angle ``phi``. IPC's remedy is available: :func:`mollified_pair_barrier`
 multiplies the barrier by a mollifier of ``|a x b|^2`` that vanishes for parallel edges, and
 node-edge pairs (a zero-length first segment, nodes ``(k, k, j, j + 1)``) then hold parallel
-layers apart. :func:`barrier_terms` assembles either kind; :func:`additive_ccd` bounds a step.
+layers apart. :func:`barrier_terms` assembles either kind; :func:`additive_ccd`
+(:mod:`der.kernels.contact_ccd`) bounds a step. The distance and step kernels are importable
+from here too.
 """
 import numpy as np
 from numba import njit
 
-PARALLEL_EPS = 1e-10  # |a x b|^2 / (|a|^2 |b|^2) below which edges count as parallel
+from der.kernels.contact_ccd import additive_ccd
+from der.kernels.contact_distance import (PARALLEL_EPS, TYPE_EE, TYPE_EP, TYPE_PE, TYPE_PP,
+                                          closest_parameters, pair_distances, quad_distances,
+                                          segment_distance, segment_distances)
 
-# distance types: which of (sigma, tau) are free
-TYPE_PP, TYPE_PE, TYPE_EP, TYPE_EE = 0, 1, 2, 3  # PE: a point of p vs edge q (tau free)
-
-
-@njit(cache=True)
-def closest_parameters(p0, p1, q0, q1):
-    """Closest-point parameters of segments ``p0-p1`` and ``q0-q1`` (arrays (3,)).
-
-    Returns
-    -------
-    sigma, tau : float
-        Parameters in [0, 1] of the closest points ``p0 + sigma a`` and ``q0 + tau b``.
-    dtype : int
-        ``TYPE_PP`` (both at endpoints), ``TYPE_PE`` (tau free: an endpoint of p against edge q),
-        ``TYPE_EP`` (sigma free) or ``TYPE_EE`` (both free).
-    """
-    a0, a1, a2 = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
-    b0, b1, b2 = q1[0] - q0[0], q1[1] - q0[1], q1[2] - q0[2]
-    r0, r1, r2 = p0[0] - q0[0], p0[1] - q0[1], p0[2] - q0[2]
-    aa = a0 * a0 + a1 * a1 + a2 * a2
-    bb = b0 * b0 + b1 * b1 + b2 * b2
-    ab = a0 * b0 + a1 * b1 + a2 * b2
-    ar = a0 * r0 + a1 * r1 + a2 * r2
-    br = b0 * r0 + b1 * r1 + b2 * r2
-    n0, n1, n2 = a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
-    nn = n0 * n0 + n1 * n1 + n2 * n2
-    if aa > 0.0 and bb > 0.0 and nn > PARALLEL_EPS * aa * bb:
-        # sigma = -(b x n) . r / |n|^2, tau = -(a x n) . r / |n|^2: relative error ~ eps / phi
-        # (the normal equations' ab br - bb ar would lose eps / phi^2 near parallel)
-        sig = -((b1 * n2 - b2 * n1) * r0 + (b2 * n0 - b0 * n2) * r1 + (b0 * n1 - b1 * n0) * r2) / nn
-        tau = -((a1 * n2 - a2 * n1) * r0 + (a2 * n0 - a0 * n2) * r1 + (a0 * n1 - a1 * n0) * r2) / nn
-        if 0.0 < sig < 1.0 and 0.0 < tau < 1.0:
-            return sig, tau, TYPE_EE
-    # the minimum is on a side of the parameter square: the closest of the four endpoint-edge
-    best, bs, bt, bty = np.inf, 0.0, 0.0, TYPE_PP
-    for side in range(4):
-        if side < 2:  # endpoint of p (sigma = side) against edge q
-            sig = float(side)
-            tau = (br + sig * ab) / bb if bb > 0.0 else 0.0
-            tau = min(max(tau, 0.0), 1.0)
-            free = 0.0 < tau < 1.0
-            ty = TYPE_PE
-        else:  # endpoint of q (tau = side - 2) against edge p
-            tau = float(side - 2)
-            sig = (tau * ab - ar) / aa if aa > 0.0 else 0.0
-            sig = min(max(sig, 0.0), 1.0)
-            free = 0.0 < sig < 1.0
-            ty = TYPE_EP
-        w0 = r0 + sig * a0 - tau * b0
-        w1 = r1 + sig * a1 - tau * b1
-        w2 = r2 + sig * a2 - tau * b2
-        s = w0 * w0 + w1 * w1 + w2 * w2
-        if s < best:
-            best, bs, bt, bty = s, sig, tau, (ty if free else TYPE_PP)
-    return bs, bt, bty
-
-
-@njit(cache=True)
-def segment_distance(p0, p1, q0, q1):
-    """Distance between segments ``p0-p1`` and ``q0-q1`` (arrays (3,))."""
-    sig, tau, _ = closest_parameters(p0, p1, q0, q1)
-    s = 0.0
-    for k in range(3):
-        w = (1.0 - sig) * p0[k] + sig * p1[k] - (1.0 - tau) * q0[k] - tau * q1[k]
-        s += w * w
-    return np.sqrt(s)
-
-
-@njit(cache=True)
-def pair_distances(x, pi, pj):
-    """Distances between edges ``pi[m]`` and ``pj[m]`` of the closed polyline ``x`` (N, 3).
-
-    Returns
-    -------
-    dist : (M,) float
-    dtype : (M,) int8, the distance type of each pair (``TYPE_*``).
-    """
-    n = x.shape[0]
-    m = pi.shape[0]
-    dist = np.empty(m)
-    dtype = np.empty(m, np.int8)
-    for k in range(m):
-        i, j = pi[k], pj[k]
-        p0, p1, q0, q1 = x[i], x[(i + 1) % n], x[j], x[(j + 1) % n]
-        sig, tau, ty = closest_parameters(p0, p1, q0, q1)
-        s = 0.0
-        for c in range(3):
-            w = (1.0 - sig) * p0[c] + sig * p1[c] - (1.0 - tau) * q0[c] - tau * q1[c]
-            s += w * w
-        dist[k] = np.sqrt(s)
-        dtype[k] = ty
-    return dist, dtype
+__all__ = ["PARALLEL_EPS", "TYPE_EE", "TYPE_EP", "TYPE_PE", "TYPE_PP", "additive_ccd",
+           "barrier", "barrier_energy", "barrier_energy_grad_hess", "barrier_terms",
+           "closest_parameters", "mollified_pair_barrier", "mollifier", "pair_barrier",
+           "pair_distances", "quad_distances", "segment_distance", "segment_distances"]
 
 
 @njit(cache=True)
@@ -401,6 +307,16 @@ def barrier_energy(x, pi, pj, d, dhat, kappa, weight):
 
 
 @njit(cache=True)
+def _edge_pair_nodes(n, pi, pj):
+    """``(i, i + 1, j, j + 1) mod n`` of each edge pair ``(pi[m], pj[m])``: (M, 4) int64."""
+    nodes = np.empty((pi.shape[0], 4), np.int64)
+    for k in range(pi.shape[0]):
+        i, j = pi[k], pj[k]
+        nodes[k, 0], nodes[k, 1], nodes[k, 2], nodes[k, 3] = i, (i + 1) % n, j, (j + 1) % n
+    return nodes
+
+
+@njit(cache=True)
 def barrier_energy_grad_hess(x, pi, pj, d, dhat, kappa, weight, want_hess):
     """Barrier energy, gradient on the nodes and per-pair Hessian blocks.
 
@@ -425,111 +341,8 @@ def barrier_energy_grad_hess(x, pi, pj, d, dhat, kappa, weight, want_hess):
     nodes : (M, 4) int64
         ``(i, i + 1, j, j + 1) mod N``: the node of each 3-row/column block of ``hess[m]``.
     """
-    n = x.shape[0]
-    m = pi.shape[0]
-    grad = np.zeros((n, 3))
-    hess = np.zeros((m if want_hess else 0, 12, 12))
-    nodes = np.empty((m, 4), np.int64)
-    g = np.empty(12)
-    h = np.empty((12, 12))
-    e = 0.0
-    for k in range(m):
-        i, j = pi[k], pj[k]
-        nd = (i, (i + 1) % n, j, (j + 1) % n)
-        for c in range(4):
-            nodes[k, c] = nd[c]
-        ek = pair_barrier(x[nd[0]], x[nd[1]], x[nd[2]], x[nd[3]], d, dhat, kappa, want_hess, g, h)
-        if ek == 0.0:
-            continue
-        wk = weight[k]
-        e += wk * ek
-        if ek != np.inf:
-            _accumulate(k, nd, wk, g, h, want_hess, grad, hess)
+    nodes = _edge_pair_nodes(x.shape[0], pi, pj)
+    # unmollified: mollified_pair_barrier with eps_x = 0 is pair_barrier
+    e, grad, hess = barrier_terms(x, nodes, d, dhat, kappa, weight, np.zeros(pi.shape[0]),
+                                  want_hess)
     return e, grad, hess, nodes
-
-
-@njit(cache=True)
-def segment_distances(p0, p1, q0, q1):
-    """Distances between segments ``p0[m]-p1[m]`` and ``q0[m]-q1[m]`` (arrays (M, 3)); (M,)."""
-    m = p0.shape[0]
-    out = np.empty(m)
-    for k in range(m):
-        out[k] = segment_distance(p0[k], p1[k], q0[k], q1[k])
-    return out
-
-
-@njit(cache=True)
-def quad_distances(x, nodes):
-    """Segment distances of pairs given by their nodes ``(p0, p1, q0, q1)`` (M, 4); (M,)."""
-    m = nodes.shape[0]
-    out = np.empty(m)
-    for k in range(m):
-        nd = nodes[k]
-        out[k] = segment_distance(x[nd[0]], x[nd[1]], x[nd[2]], x[nd[3]])
-    return out
-
-
-@njit(cache=True)
-def additive_ccd(x, dx, nodes, d, min_fraction, max_iter):
-    """Additive continuous collision detection (Li, Kaufman and Jiang 2021) of segment pairs
-    along ``x + t dx``, ``0 <= t <= 1``: a step fraction ``t`` such that no pair's gap
-    ``D - d`` reaches 0 on ``[0, t]``.
-
-    Per pair, ``l = max |dp| + max |dq|`` (the pair's mean displacement removed) bounds how
-    fast its distance falls, so advancing by ``gap / l`` is safe: the pair advances by
-    ``(1 - min_fraction) gap0 / l``, then by ``0.9 gap / l``, until its gap falls below
-    ``min_fraction gap0`` (the fraction reached before is its bound) or ``t`` reaches 1.
-
-    Parameters
-    ----------
-    x, dx : (N, 3) float
-    nodes : (M, 4) int
-        ``(p0, p1, q0, q1)`` of each pair.
-    d : float
-    min_fraction : float
-        Each pair keeps at least this fraction of its initial gap on ``[0, t]``.
-    max_iter : int
-        Advances per pair; a pair that has not finished bounds ``t`` by where it got.
-
-    Returns
-    -------
-    float
-        ``t`` in [0, 1]: the smallest over pairs, 0 if a gap is not positive at ``x``.
-    """
-    best = 1.0
-    y = np.empty((4, 3))
-    v = np.empty((4, 3))
-    for k in range(nodes.shape[0]):
-        nd = nodes[k]
-        gap0 = segment_distance(x[nd[0]], x[nd[1]], x[nd[2]], x[nd[3]]) - d
-        if gap0 <= 0.0:
-            return 0.0
-        for c in range(3):
-            mean = 0.25 * (dx[nd[0], c] + dx[nd[1], c] + dx[nd[2], c] + dx[nd[3], c])
-            for s in range(4):
-                v[s, c] = dx[nd[s], c] - mean
-        sp = np.empty(4)
-        for s in range(4):
-            sp[s] = np.sqrt(v[s, 0] ** 2 + v[s, 1] ** 2 + v[s, 2] ** 2)
-        lp = max(sp[0], sp[1]) + max(sp[2], sp[3])
-        if gap0 >= lp * best:  # cannot close before best
-            continue
-        t = 0.0
-        tl = (1.0 - min_fraction) * gap0 / lp
-        target = min_fraction * gap0
-        it = 0
-        while True:
-            tn = t + tl
-            for s in range(4):
-                for c in range(3):
-                    y[s, c] = x[nd[s], c] + tn * dx[nd[s], c]
-            g = segment_distance(y[0], y[1], y[2], y[3]) - d
-            if t > 0.0 and g < target:
-                break
-            t = tn
-            it += 1
-            if t >= best or it >= max_iter:
-                break
-            tl = 0.9 * g / lp
-        best = min(best, t)
-    return best
