@@ -639,7 +639,7 @@ def test_contact_hessian_matches_finite_differences_of_the_gradient():
 
 
 def test_infeasible_start_is_a_status_and_steps_stop_short_of_contact():
-    from der.solvers.dynamics import _reaches_contact
+    from der.solvers.dynamics_step import _reaches_contact
     from der.solvers.newton import _contact_capped, relax
 
     ring, model, r = _stacked(5e-4, m=16)

@@ -15,55 +15,16 @@ come from the previous step's, :meth:`RodState.moved`), so ``thetadot`` is the s
 material frame about the tangent. The energy of a step is that of ``s_n.moved(q - q_n)``; rigid
 joints are part of it.
 
-Schemes (``dynamics.scheme``). With ``D = q_{n+1} - q_n`` and ``h`` the step:
-
-- ``"implicit-midpoint"`` (default): an energy-consistent midpoint family. Per dof
-  ``D = h ((1 - alpha) v_n + alpha v_{n+1})`` and ``M (v_{n+1} - v_n) / h = -gbar - c M D / h``,
-  where ``gbar`` is Gonzalez's discrete gradient in the mass metric, ``gbar = g + [(U_{n+1} - U_n
-  - g . D) / (D . M D)] M D`` with ``g = grad U(q_n + D/2)``. Since ``gbar . D = U_{n+1} - U_n``
-  exactly, every step satisfies, for any step size and to the Newton tolerance,
-
-      U_{n+1} + K_{n+1} = U_n + K_n - c (D . M D) / h
-                          - (v_{n+1} - v_n) . (alpha - 1/2) M (v_{n+1} - v_n)
-
-  (viscous and numerical dissipation, both >= 0 and both booked: ``dissipated`` is their sum and
-  the drift ``U + K + dissipated - U_0`` is zero to ~1e-9). Positions use ``alpha = 0.51``
-  (``POSITION_ALPHA``): the midpoint rule (1/2) plus 1e-2. At exactly 1/2 a mode the step does
-  not resolve becomes an undamped sawtooth whose mean velocity ``D / h`` is zero, so even the
-  viscous term cannot damp it (the square's snap then never comes to rest, K ~ 3e-3 G J/L at
-  0.8 s, and takes 3x the steps); 0.51 removes it at 4 % per step, while a resolved mode of
-  frequency w loses only ~1e-2 w^2 h of its energy per unit time (<2 % of the viscous loss for
-  the snap). Twist dofs use ``alpha = 1`` by default
-  (``TWIST_ALPHA``): their rotary inertia is ~1e-5 of the translational one, their frequencies
-  ~1e4 times the snap's; at ``alpha = 1/2`` the impulsive release leaves them ringing undamped
-  (the midpoint rule maps an unresolved mode onto a sawtooth), which stalls Newton; at 1 they
-  follow quasi-statically and the energy they take is booked as numerical dissipation (about a
-  tenth of the released energy in the square's snap). ``twist_alpha = position_alpha = 1/2``
-  gives the purely conservative scheme (the conservation test). The plain midpoint rule
-  conserves only quadratic energies; with the stiff nonlinear stretching of a nearly
-  inextensible rod it drifts.
-- ``"backward-euler"``: ``D = h v_{n+1}``,
-  ``M (v_{n+1} - v_n) / h = -grad U(q_n + D) - c M v_{n+1}``,
-  the minimiser of the incremental potential ``|D - h v_n|^2_M / (2 h^2) + c |D|^2_M / (2 h) +
-  U(q_n + D)``. First order, unconditionally dissipative (its numerical dissipation, inferred
-  as the remainder of the balance, is large: ~60 % of the square's snap energy at damping
-  50/s). Fast and robust at large steps: used by :func:`dynamic_relax`.
+The schemes (``dynamics.scheme``: the energy-consistent implicit midpoint family, backward
+Euler) and the Newton solve of one step are in :mod:`der.solvers.dynamics_step`; the step
+control (local error estimate, retries, the energy books) in the :class:`Integrator` of
+:mod:`der.solvers.dynamics_control`. Both are importable from here. This module has the
+physics (mass, time scale), the start, the run with its frames, stopping rules and records
+(:func:`simulate`), and dynamic relaxation.
 
 Start. :func:`start_state` is the relaxation's seeded perturbation of the flat ring with every
 edge restored to its rest length (the perturbation stretches edges ~150 times the Euler strain
 of an edge, which would start axial vibrations and element-scale dynamic buckling).
-
-Each step is a Newton solve for ``D`` with the banded Cholesky of ``a M + w H`` (``a = 2/h^2 +
-c/h``, ``w = 1/2`` for the midpoint; ``1/h^2 + c/h`` and 1 for backward Euler); if that is not
-positive definite the shifted factor ``+ tau M`` of :func:`der.solvers.newton.factor` is used.
-
-Step control. A step whose Newton solve fails (10 iterations, or not finite) is retried with a
-quarter of the step. Accepted steps are sized by an estimate of the local error: the departure
-of ``D`` from the extrapolation ``h v_n + h^2 a_n / 2`` (``a_n`` the previous step's mean
-acceleration), read as the rotation of each edge (its transverse part over its length), so that
-the unresolved, physically negligible axial and twist oscillations of the stiff rod do not set
-the step. The step grows at most 2x, is shrunk if Newton needed many iterations, and is clipped
-to ``[dt_min, dt_max]`` and to land on the frame times.
 """
 from __future__ import annotations
 
@@ -72,17 +33,15 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import LinAlgError, cholesky_banded
 
-from der.solvers.newton import RelaxResult, _solve, factor
+from der.solvers.dynamics_control import ACCURACY, Integrator
+from der.solvers.dynamics_step import (MAX_NEWTON, NEWTON_XTOL, POSITION_ALPHA, SCHEMES,
+                                       TWIST_ALPHA, Step, scheme_alpha, take_step)
+from der.solvers.newton import RelaxResult
 
-SCHEMES = ("implicit-midpoint", "backward-euler")
-ACCURACY = 2e-3      # default local error per step: edge rotation, rad
-NEWTON_XTOL = 1e-10  # Newton converged when the largest increment is below this (L units, rad)
-MAX_NEWTON = 10
-TWIST_ALPHA = 1.0    # alpha of the twist dofs in the midpoint family (0.5: conservative)
-POSITION_ALPHA = 0.51  # alpha of the positions: 1/2 + 1e-2 damps unresolved modes (see doc)
-_DEBUG = False
+__all__ = ["ACCURACY", "MAX_NEWTON", "NEWTON_XTOL", "POSITION_ALPHA", "SCHEMES", "TWIST_ALPHA",
+           "DynamicsResult", "Integrator", "Step", "dynamic_relax", "inextensible",
+           "lumped_mass", "scheme_alpha", "simulate", "start_state", "take_step", "time_scale"]
 
 
 # ----------------------------------------------------------------------------- physics
@@ -100,291 +59,7 @@ def lumped_mass(ring, section) -> np.ndarray:
                             rot * ring.lbar]).ravel()
 
 
-# ----------------------------------------------------------------------------- one step
-
-
-@dataclass
-class Step:
-    """An accepted (or attempted) time step."""
-
-    ok: bool
-    state: object = None     # RodState at the end
-    D: np.ndarray = None     # q_{n+1} - q_n
-    v: np.ndarray = None     # velocity at the end (dimensionless)
-    energy: float = math.nan  # U_{n+1}
-    dissipated: float = 0.0   # viscous dissipation of the step (numerical: see below)
-    iterations: int = 0
-    shifted: bool = False     # the Jacobian needed a shift
-    reason: str = ""
-    numerical: float = 0.0    # numerical dissipation of the step (midpoint family, exact)
-    h: float = 0.0
-
-
-def scheme_alpha(scheme, n_nodes, twist_alpha=None, position_alpha=None):
-    """Per-dof weight ``alpha`` (4N,) of the end-point velocity in ``D = h ((1 - alpha) v_n +
-    alpha v_{n+1})``: 1/2 (energy conserving) on positions and ``twist_alpha`` on the twist
-    dofs for ``"implicit-midpoint"``; None for ``"backward-euler"``."""
-    if scheme == "backward-euler":
-        return None
-    twist_alpha = TWIST_ALPHA if twist_alpha is None else twist_alpha
-    position_alpha = POSITION_ALPHA if position_alpha is None else position_alpha
-    al = np.full((n_nodes, 4), float(position_alpha))
-    al[:, 3] = twist_alpha
-    return al.ravel()
-
-
-def _in_layout(lay, v):
-    """``v`` (dof order) in the banded order of the layout ``lay``."""
-    out = np.empty_like(v)
-    out[lay.pos] = v
-    return out
-
-
-def _system_band(model, se, hv, hs, a, a_b, mass, mass_b, mid):
-    """The banded Hessian at ``se`` with its layout (with contact: its blocks, in their
-    layout), and the step's diagonal ``a`` and the mass in that layout's order."""
-    ab, lay = model.hessian(se, hv, hs)
-    if lay is model:
-        return ab, lay, a_b, mass_b
-    return ab, lay, (_in_layout(lay, a) if mid else a), _in_layout(lay, mass)
-
-
-def _reaches_contact(model, s0, D):
-    """Whether the straight path ``s0 -> s0 + D`` (positions) would close a contact gap."""
-    if model.contact is None:
-        return False
-    return model.contact.max_step(s0.x, D.reshape(-1, 4)[:, :3]) < 1.0
-
-
-def take_step(model, mass, mass_b, s0, U0, v0, h, c, alpha, guess, max_newton=MAX_NEWTON,
-              xtol=NEWTON_XTOL) -> Step:
-    """One implicit step of size ``h`` (dimensionless) from ``(s0, v0)`` with energy ``U0``.
-
-    ``alpha`` (4N,) selects the energy-consistent midpoint family (see :func:`scheme_alpha`;
-    residual ``M (D - h v_n) / (alpha h^2) + gbar + c M D / h``), None backward Euler.
-    ``mass_b`` is ``mass`` in the banded (permuted) order; ``guess`` the initial ``D``.
-    Backward Euler globalises Newton by backtracking on its incremental potential (needed for
-    the large steps of dynamic relaxation); the midpoint family uses plain Newton (its steps
-    are physical and small) and relies on retrying smaller steps.
-    """
-    mid = alpha is not None
-    w = 0.5 if mid else 1.0
-    if mid:
-        a = 1.0 / (alpha * h * h) + c / h           # (4N,)
-        a_b = np.empty_like(a)
-        a_b[model.pos] = a
-    else:
-        a = 1.0 / (h * h) + c / h
-        a_b = a
-    D = np.array(guess, dtype=float)
-    shifted = False
-    prev = math.inf
-    eps = np.finfo(float).eps
-
-    def potential(D, U):  # backward Euler's incremental potential
-        r = D - h * v0
-        return 0.5 * (r @ (mass * r)) / h ** 2 + 0.5 * c * (D @ (mass * D)) / h + U
-
-    se = s0.moved(w * D)
-    Ue, g, hv, hs = model.local_hessians(se)
-    phi = 0.0 if mid else potential(D, Ue)
-    for it in range(1, max_newton + 1):
-        gam = 0.0
-        if mid:  # Gonzalez's discrete gradient: gbar = g(mid) + gam M D
-            U1 = model.energy(s0.moved(D))
-            dMd = D @ (mass * D)
-            num = U1 - U0 - g @ D
-            if dMd > 0 and abs(num) > 1e3 * eps * (abs(U0) + abs(U1)):
-                gam = num / dMd
-            R = mass * (D - h * v0) / (alpha * h * h) + (c / h + gam) * (mass * D) + g
-        else:
-            R = a * (mass * D) - (mass * v0) / h + g
-        if not np.all(np.isfinite(R)):
-            return Step(False, iterations=it, reason="not finite")
-        ab, lay, al, ml = _system_band(model, se, hv, hs, a, a_b, mass, mass_b, mid)
-        if w != 1.0:
-            ab *= w
-        ab[-1] += np.maximum(al + gam, 0.5 * al) * ml
-        try:
-            cf = cholesky_banded(ab, lower=False, check_finite=False)
-        except LinAlgError:
-            try:
-                cf, _, _ = factor(ab, 0.0, metric=ml)
-            except LinAlgError:
-                return Step(False, iterations=it, reason="no positive definite shift")
-            shifted = True
-        d = -_solve(lay, cf, R)
-        if not np.all(np.isfinite(d)):
-            return Step(False, iterations=it, reason="not finite")
-        step = 1.0
-        if mid:
-            D = D + d
-            if _reaches_contact(model, s0, D):
-                return Step(False, iterations=it, reason="the step reaches a contact")
-            se = s0.moved(w * D)
-            Ue, g, hv, hs = model.local_hessians(se)
-        else:
-            for _ in range(8):  # backtrack on the incremental potential
-                Dn = D + step * d
-                if _reaches_contact(model, s0, Dn):
-                    step *= 0.5
-                    continue
-                se = s0.moved(Dn)
-                Ue, g, hv, hs = model.local_hessians(se)
-                phin = potential(Dn, Ue)
-                if np.isfinite(phin) and phin <= phi + 1e-12 * abs(phi):
-                    break
-                step *= 0.5
-            else:
-                return Step(False, iterations=it, reason="line search failed")
-            D, phi = Dn, phin
-        dn = step * float(np.abs(d).max())
-        if _DEBUG:
-            dd = d.reshape(-1, 4)
-            print("   it", it, dn, np.abs(dd[:, :3]).max(), np.abs(dd[:, 3]).max(), np.abs(R).max())
-        if dn <= xtol or (dn < 1e-8 and dn > 0.5 * prev):  # converged, or at round-off
-            break
-        prev = dn
-    else:
-        return Step(False, iterations=max_newton, reason=f"Newton: increment {dn:.1e}")
-    if mid:
-        s1 = s0.moved(D)
-        U1 = model.energy(s1)
-        v1 = (D / h - (1.0 - alpha) * v0) / alpha
-        dv = v1 - v0
-        numerical = float(dv @ ((alpha - 0.5) * mass * dv))
-    else:
-        s1, U1, v1 = se, Ue, D / h
-        numerical = 0.0   # not known in closed form: it shows as the drift
-    viscous = c * (D @ (mass * D)) / h
-    return Step(True, s1, D, v1, U1, viscous, it, shifted, numerical=numerical)
-
-
-# ----------------------------------------------------------------------------- integrator
-
-
-def _edge_rotation(D, s):
-    """Largest edge rotation (rad) of the node increments in ``D`` at state ``s``."""
-    dx = D.reshape(-1, 4)[:, :3]
-    de = np.roll(dx, -1, axis=0) - dx
-    t = s.t
-    tr = de - np.einsum("ij,ij->i", de, t)[:, None] * t
-    le = np.linalg.norm(np.roll(s.x, -1, axis=0) - s.x, axis=1)
-    return float((np.linalg.norm(tr, axis=1) / le).max())
-
-
-class Integrator:
-    """Adaptive implicit time stepping of ``model`` from ``state`` at rest (dimensionless).
-
-    ``t, state, v, elastic, kinetic, dissipated`` describe the current point; counters
-    ``steps, rejected, newton_iterations`` the cost so far.
-    """
-
-    def __init__(self, model, mass, state, scheme="implicit-midpoint", damping=0.0, dt=1e-3,
-                 dt_min=1e-9, dt_max=1.0, accuracy=ACCURACY, velocity=None,
-                 twist_alpha=None, position_alpha=None):
-        if scheme not in SCHEMES:
-            raise ValueError(f"unknown scheme {scheme!r} (one of {', '.join(SCHEMES)})")
-        self.model, self.mass, self.scheme, self.c = model, mass, scheme, float(damping)
-        self.alpha = scheme_alpha(scheme, model.n, twist_alpha, position_alpha)
-        self.mass_b = np.empty_like(mass)
-        self.mass_b[model.pos] = mass
-        self.dt, self.dt_min, self.dt_max, self.accuracy = dt, dt_min, dt_max, accuracy
-        self.t = 0.0
-        self.state = state
-        self.v = np.zeros_like(mass) if velocity is None else np.array(velocity, float)
-        self.elastic = model.energy(state)
-        self.kinetic = self.kinetic_of(self.v)
-        self.viscous = 0.0       # viscous dissipation so far
-        self.numerical = 0.0     # numerical dissipation so far
-        self.initial_total = self.elastic + self.kinetic
-        self.vm = None           # mean velocity D / h of the last step
-        self.am = None           # its rate of change over the last two steps
-        self.h_last = None
-        self.steps = self.rejected = self.newton_iterations = self.shifted_steps = 0
-        self.last = None
-
-    def kinetic_of(self, v):
-        return 0.5 * float(v @ (self.mass * v))
-
-    @property
-    def dissipated(self):
-        """Energy dissipated so far, viscous plus numerical."""
-        return self.viscous + self.numerical
-
-    @property
-    def drift(self):
-        """(U + K + dissipated) - (U0 + K0): zero for an exact energy balance (the midpoint
-        family, to the Newton tolerance; by construction for backward Euler, whose numerical
-        dissipation is inferred as the remainder)."""
-        return self.elastic + self.kinetic + self.dissipated - self.initial_total
-
-    def _predict(self, h):
-        """Extrapolated ``D`` for a step ``h`` from the last two steps' mean velocities
-        ``D / h``: these filter out the unresolved stiff oscillations (axial, twist) that the
-        end-point velocities of the midpoint rule carry undamped."""
-        if self.vm is None:
-            return h * self.v
-        p = h * self.vm
-        if self.am is not None:
-            p = p + 0.5 * h * (h + self.h_last) * self.am
-        return p
-
-    def step(self, t_stop=math.inf):
-        """Advance by one accepted step, not beyond ``t_stop``. Returns the :class:`Step`, or
-        one with ``ok = False`` if the step fell below ``dt_min``."""
-        order = 3.0 if self.scheme == "implicit-midpoint" else 2.0
-        while True:
-            h = self.dt
-            clipped = False
-            if self.t + h >= t_stop * (1 - 1e-12):
-                h, clipped = t_stop - self.t, True
-            pred = self._predict(h)
-            st = take_step(self.model, self.mass, self.mass_b, self.state, self.elastic, self.v,
-                           h, self.c, self.alpha, pred)
-            self.newton_iterations += st.iterations
-            if not st.ok:
-                self.rejected += 1
-                self.dt = 0.25 * h
-                if self.dt < self.dt_min:
-                    st.reason = f"step below dt_min after {st.reason}"
-                    return st
-                continue
-            factor_ = 2.0
-            if self.am is not None and self.accuracy:
-                err = _edge_rotation(st.D - pred, self.state)
-                grow = 0.9 * (self.accuracy / max(err, 1e-300)) ** (1 / order)
-                factor_ = min(2.0, max(0.2, grow))
-                if err > 4.0 * self.accuracy and h > self.dt_min * 1.0001:
-                    self.rejected += 1
-                    self.dt = max(factor_ * h, self.dt_min)
-                    continue
-            if st.iterations > 6:
-                factor_ = min(factor_, 0.7)
-            elif st.iterations > 4:
-                factor_ = min(factor_, 1.0)
-            new = h * factor_ if not (clipped and factor_ >= 1.0) else max(self.dt, h * factor_)
-            self.dt = min(max(new, self.dt_min), self.dt_max)
-            vm = st.D / h
-            if self.vm is not None:
-                self.am = (vm - self.vm) / (0.5 * (h + self.h_last))
-            self.vm, self.h_last = vm, h
-            self.t = t_stop if clipped else self.t + h
-            k1 = self.kinetic_of(st.v)
-            if self.alpha is None:
-                st.numerical = self.elastic + self.kinetic - st.energy - k1 - st.dissipated
-            self.state, self.v = st.state, st.v
-            self.elastic, self.kinetic = st.energy, k1
-            self.viscous += st.dissipated
-            self.numerical += st.numerical
-            self.steps += 1
-            self.shifted_steps += st.shifted
-            st.h = h
-            self.last = st
-            return st
-
-
-# ----------------------------------------------------------------------------- run_dynamics
+# ----------------------------------------------------------------------------- the run
 
 
 @dataclass
@@ -413,6 +88,94 @@ class DynamicsResult:
             self.first_contact_t = t
 
 
+@dataclass
+class _Run:
+    """One run of :func:`simulate`: its stopping rules, the frame times (dimensionless) and the
+    next of them, and the result it records into."""
+
+    spec: object
+    T: float
+    times: np.ndarray
+    end: float
+    frame_callback: object
+    t0: float
+    time_budget_s: float
+    res: DynamicsResult
+    k: int = 0           # the next frame
+    k_peak: float = 0.0  # the largest kinetic energy so far
+
+    def frame(self, it):
+        if self.frame_callback:
+            self.frame_callback(it)
+        self.res.frames += 1
+
+    def out_of_budget(self, it) -> bool:
+        """Whether the step or the time budget is spent (the result says which)."""
+        spec, T, res = self.spec, self.T, self.res
+        if it.steps >= spec.max_steps:
+            res.status = "max_steps"
+            res.message = (f"step budget of {spec.max_steps} steps ran out at "
+                           f"t = {it.t * T:.4g} s of {spec.end_time:.4g} s")
+            return True
+        if time.perf_counter() - self.t0 > self.time_budget_s:
+            res.status = "time_budget"
+            res.message = (f"time budget of {self.time_budget_s:g} s spent at "
+                           f"t = {it.t * T:.4g} s of {spec.end_time:.4g} s")
+            return True
+        return False
+
+    def record(self, it, st, bar):
+        """The accepted step ``st``: its history row, contact distances, progress."""
+        T = self.T
+        self.res.history.append((it.t, it.elastic, it.kinetic, it.dissipated, st.h,
+                                 st.iterations))
+        self.res.track_contact(it.model, it.state, it.t * T)
+        if bar is not None:
+            bar.update(st.h * T)
+            bar.set_postfix_str(f"K={it.kinetic:.2e} dt={st.h * T:.1e}s", refresh=False)
+        self.k_peak = max(self.k_peak, it.kinetic)
+
+    def ends_here(self, it) -> bool:
+        """The frame due at the new time; whether the run ends there (end time, or at rest)."""
+        spec, res = self.spec, self.res
+        if self.k < len(self.times) and it.t >= self.times[self.k] * (1 - 1e-12):
+            self.frame(it)
+            self.k += 1
+        if self.k >= len(self.times):
+            res.status = "end_time"
+            res.message = f"reached end_time {spec.end_time:.4g} s"
+            return True
+        if it.kinetic < spec.ke_tol and self.k_peak > 100 * spec.ke_tol:
+            res.status = "rest"
+            res.message = (f"at rest: kinetic energy {it.kinetic:.2e} G J/L < ke_tol "
+                           f"{spec.ke_tol:.1e} at t = {it.t * self.T:.4g} s")
+            self.frame(it)
+            return True
+        return False
+
+    def advance(self, it, bar):
+        """Step ``it`` until a stopping rule holds, with the frames on the way."""
+        if self.times[0] <= 0.0:
+            self.frame(it)
+            self.k = 1
+        while not self.out_of_budget(it):
+            st = it.step(self.times[self.k] if self.k < len(self.times) else self.end)
+            if not st.ok:
+                self.res.status, self.res.message = "step_failed", st.reason
+                return
+            self.record(it, st, bar)
+            if self.ends_here(it):
+                return
+
+
+def _progress_bar(spec):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=float(spec.end_time), unit="s", desc="dynamics", leave=False,
+                bar_format="{l_bar}{bar}| {n:.4g}/{total:.4g} s "
+                           "[{elapsed}<{remaining}]{postfix}")
+
+
 def simulate(model, mass, start, spec, T, frame_callback=None, progress=False,
              accuracy=ACCURACY, time_budget_s=None) -> DynamicsResult:
     """Integrate from ``start`` at rest as ``spec`` (a DynamicsSpec, SI) says; time unit ``T`` s.
@@ -434,63 +197,15 @@ def simulate(model, mass, start, spec, T, frame_callback=None, progress=False,
                     spec.dt_min / T, spec.dt_max / T, accuracy)
     end = spec.end_time / T
     times = np.linspace(0.0, end, spec.frames) if spec.frames > 1 else np.array([end])
-    hist = [(0.0, it.elastic, it.kinetic, 0.0, 0.0, 0)]
-    res = DynamicsResult("end_time", "", it, hist)
+    res = DynamicsResult("end_time", "", it, [(0.0, it.elastic, it.kinetic, 0.0, 0.0, 0)])
     res.track_contact(model, start, 0.0)
-    k_peak = 0.0
+    run = _Run(spec, T, times, end, frame_callback, t0, time_budget_s, res)
     bar = None
     try:
         if progress:
-            from tqdm.auto import tqdm
-
-            bar = tqdm(total=float(spec.end_time), unit="s", desc="dynamics", leave=False,
-                       bar_format="{l_bar}{bar}| {n:.4g}/{total:.4g} s "
-                                  "[{elapsed}<{remaining}]{postfix}")
+            bar = _progress_bar(spec)
         with threadpool_limits(1):
-            k = 0
-            if times[0] <= 0.0:
-                if frame_callback:
-                    frame_callback(it)
-                res.frames += 1
-                k = 1
-            while True:
-                if it.steps >= spec.max_steps:
-                    res.status = "max_steps"
-                    res.message = (f"step budget of {spec.max_steps} steps ran out at "
-                                   f"t = {it.t * T:.4g} s of {spec.end_time:.4g} s")
-                    break
-                if time.perf_counter() - t0 > time_budget_s:
-                    res.status = "time_budget"
-                    res.message = (f"time budget of {time_budget_s:g} s spent at "
-                                   f"t = {it.t * T:.4g} s of {spec.end_time:.4g} s")
-                    break
-                st = it.step(times[k] if k < len(times) else end)
-                if not st.ok:
-                    res.status, res.message = "step_failed", st.reason
-                    break
-                hist.append((it.t, it.elastic, it.kinetic, it.dissipated, st.h, st.iterations))
-                res.track_contact(model, it.state, it.t * T)
-                if bar is not None:
-                    bar.update(st.h * T)
-                    bar.set_postfix_str(f"K={it.kinetic:.2e} dt={st.h * T:.1e}s", refresh=False)
-                k_peak = max(k_peak, it.kinetic)
-                if k < len(times) and it.t >= times[k] * (1 - 1e-12):
-                    if frame_callback:
-                        frame_callback(it)
-                    res.frames += 1
-                    k += 1
-                if k >= len(times):
-                    res.status = "end_time"
-                    res.message = f"reached end_time {spec.end_time:.4g} s"
-                    break
-                if it.kinetic < spec.ke_tol and k_peak > 100 * spec.ke_tol:
-                    res.status = "rest"
-                    res.message = (f"at rest: kinetic energy {it.kinetic:.2e} G J/L < ke_tol "
-                                   f"{spec.ke_tol:.1e} at t = {it.t * T:.4g} s")
-                    if frame_callback:
-                        frame_callback(it)
-                    res.frames += 1
-                    break
+            run.advance(it, bar)
     except KeyboardInterrupt:
         res.status = "interrupted"
         res.message = f"interrupted at t = {it.t * T:.4g} s"
@@ -562,7 +277,6 @@ def dynamic_relax(model, start, scene, tol=1e-8, max_iter=200, polish=True, dr_t
     """
     from threadpoolctl import threadpool_limits
 
-    from der.model.ring import Ring  # noqa: F401  (type of model.ring)
     from der.solvers.newton import relax
 
     t0 = time.perf_counter()
