@@ -27,7 +27,7 @@ from pathlib import Path
 
 from der.studies._base import counter, log
 from der.studies.sweep.diagram import DEFAULT_COLOR, count_distinct, draw
-from der.studies.sweep.execute import connect, execute, run_point, warm
+from der.studies.sweep.workers import connect, execute, run_point, warm
 from der.studies.sweep.folder import SweepFolder, commit_points, finish, summary_head
 from der.studies.sweep.grid import (SWEEP_OFF, grid_axes, parse_grid, parse_values, points_of,
                                     scene_hash)
