@@ -26,254 +26,26 @@ index 0 is kept (:meth:`Atlas.consider`). Identity: :mod:`der.analysis.identity`
 """
 from __future__ import annotations
 
-import logging
 import math
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
-from der.analysis.identity import (SAME_SHAPE, configuration_distance, design_symmetries,
-                                   same_state, stacking)
+from der.solvers.atlas_identity import Atlas, AtlasState, Candidate, SearchReport, Transition
+from der.solvers.atlas_transitions import (load_classes, load_sites, release_path, site_edge,
+                                           site_name)
 
-log = logging.getLogger("der")
+__all__ = ["SEARCH_SHARE", "Atlas", "AtlasState", "Candidate", "SearchReport", "Transition",
+           "bend_from", "build_atlas", "load_classes", "load_sites", "release_path",
+           "search_bending", "search_deflation", "search_paths", "search_relax", "site_edge",
+           "site_name"]
 
 SEARCH_SHARE = 0.9  # of states.budget_s, for the searches
 
 
-@dataclass
-class AtlasState:
-    """A stable state of the atlas (positions on the scene's mesh)."""
-
-    id: int
-    state: object            # RodState on the scene's mesh
-    energy: float            # U L / (G J)
-    min_eig: float
-    stacking: str
-    configuration: int
-    symmetry: int            # index of the design symmetry mapping the configuration's first
-    found_by: list           # state onto this one (0: it is the first)
-    self_contact: bool = False
-    min_edge_distance: float = math.nan  # / L
-    coarse: object = None    # the same state on the search mesh (None until needed)
-    bvp_energy: float | None = None
-    bvp_status: str = "not run"
-
-
-@dataclass
-class Transition:
-    """A snap seen along one bending path: from ``start`` under ``load`` in ``direction``, released
-    at Theta ``theta`` (a zero-moment point or fold, ``kind``), landing in ``landing``."""
-
-    start: int
-    load: str
-    direction: int           # +1: Theta 0 -> 2 pi, -1: 0 -> -2 pi
-    theta: float             # rad
-    kind: str                # "minimum" | "maximum" | "fold"
-    landing: int
-    barrier: float           # max U L/GJ along the path up to the release, minus the start's
-
-
-@dataclass
-class SearchReport:
-    name: str
-    planned: int = 0         # runs planned (bending: load classes x directions x states)
-    runs: int = 0            # runs done
-    candidates: int = 0      # candidates handed to the identity rule
-    converged: int = 0       # candidates that converged on the scene's mesh
-    stable: int = 0          # ... with index 0
-    new: int = 0             # new states
-    failed: int = 0          # runs that did not complete (their points so far are used)
-    wall_time_s: float = 0.0
-    status: str = "not run"  # "done" | "budget" (stopped by the time budget) | "not run"
-    note: str = ""
-
-
-@dataclass
-class Candidate:
-    search: str
-    detail: str
-    status: str              # the fine relaxation's status, or "unstable"
-    energy: float | None
-    index: int | None
-    state_id: int | None     # the atlas state it is (None: not kept)
-    new: bool = False
-
-
-class Atlas:
-    """The searches and their results; :func:`build_atlas` runs them."""
-
-    def __init__(self, scene, deadline):
-        from der.solvers.multilevel import build
-
-        self.scene, self.spec, self.deadline = scene, scene.states, deadline
-        self.ring, self.model = build(scene)
-        self.syms = design_symmetries(self.ring, self.model)
-        self.thick = max(scene.section.width, scene.section.height) / scene.ring.edge_length
-        m = self.spec.search_nodes_per_edge
-        if m and m < scene.mesh.nodes_per_edge:
-            mc = max(2, scene.mesh.nodes_per_corner * m // scene.mesh.nodes_per_edge)
-            from der.scene.parse import check_mesh
-
-            # the search mesh must resolve the scene's curvature (the bending search runs at
-            # it); the scene's own [path] range is not the search's: the paths search checks
-            # its range itself (status under_resolved in the coverage report)
-            self.cscene = scene.with_values({"mesh.nodes_per_edge": m,
-                                             "mesh.nodes_per_corner": mc}, check_mesh=False)
-            check_mesh(self.cscene, include_path=False)
-            self.cring, self.cmodel = build(self.cscene)
-        else:
-            self.cscene, self.cring, self.cmodel = scene, self.ring, self.model
-        self.states: list[AtlasState] = []
-        self.saddles: list = []       # positions of unstable equilibria found (deflated too)
-        self.candidates: list[Candidate] = []
-        self.transitions: list[Transition] = []
-        self.reports: dict[str, SearchReport] = {"symmetry": SearchReport("symmetry")}
-        self._pending: list[int] = []   # new configurations whose images are still to add
-        self._closing = False
-
-    # ------------------------------------------------------------------ time
-    def left(self) -> float:
-        return self.deadline - time.perf_counter()
-
-    # ------------------------------------------------------------------ meshes
-    def to_fine(self, cstate):
-        if self.cring is self.ring:
-            return cstate
-        from der.solvers.start import prolong
-
-        return prolong(self.cring, cstate, self.ring)
-
-    def to_coarse(self, st: AtlasState):
-        """The state on the search mesh (interpolated and relaxed there), or None."""
-        if st.coarse is None:
-            from der.solvers.newton import relax
-            from der.solvers.start import prolong
-
-            if self.cring is self.ring:
-                st.coarse = st.state
-            else:
-                r = relax(self.cmodel, prolong(self.ring, st.state, self.cring),
-                          tol=self.spec.tol, homotopy=())
-                st.coarse = r.state if r.converged else False
-        return st.coarse or None
-
-    # ------------------------------------------------------------------ identity
-    def consider(self, start, search, detail, relaxed=None):
-        """Relax ``start`` (a state on the scene's mesh) and keep it if it converges with index
-        0 and is new; returns the atlas state id or None. ``relaxed``: a RelaxResult already
-        run from it."""
-        from der.analysis.stability import stability
-        from der.solvers.newton import relax
-
-        rep = self.reports[search]
-        rep.candidates += 1
-        r = relaxed or relax(self.model, start, tol=self.spec.tol, homotopy=())
-        if not r.converged:
-            self.candidates.append(Candidate(search, detail, r.status, None, None, None))
-            return None
-        rep.converged += 1
-        known = self.known(r.state)
-        if known is not None:  # a known (stable) state: no need for its stability again
-            return self.matched(known, search, detail, r.energy)
-        st = stability(self.model, r.state, 4)
-        if not st.stable:
-            self.candidates.append(Candidate(search, detail, "unstable", r.energy, st.index,
-                                             None))
-            self._saddle(r.state.x)
-            return None
-        rep.stable += 1
-        sid, new = self._match(r.state, r.energy, float(st.eigenvalues[0]), search)
-        rep.new += int(new)
-        self.candidates.append(Candidate(search, detail, "converged", r.energy, 0, sid, new))
-        self.close_under_symmetry()
-        return sid
-
-    def close_under_symmetry(self):
-        """Add the images of each new configuration's first state under every design symmetry
-        (each relaxed on the scene's mesh: 0 or 1 Newton iterations): every state of a
-        configuration is then in the atlas, whichever search found the configuration."""
-        if self._closing:
-            return
-        self._closing = True
-        rep = self.reports["symmetry"]
-        t = time.perf_counter()
-        try:
-            from der.analysis.identity import image_state
-
-            while self._pending:
-                a = self.states[self._pending.pop(0)]
-                for k, sym in enumerate(self.syms[1:], start=1):
-                    img = image_state(self.model, a.state, sym)
-                    rep.runs += 1
-                    if self.known(img) is None:  # not the state itself (a symmetric state)
-                        self.consider(img, "symmetry",
-                                      f"image of state {a.id} under symmetry {k}")
-        finally:
-            self._closing = False
-            rep.wall_time_s += time.perf_counter() - t
-            rep.planned = rep.runs
-            rep.status = "done"
-
-    def known(self, state, coarse=False):
-        """The id of the atlas state ``state`` is (on the scene's mesh, or ``coarse``: on the
-        search mesh, against each state's version there), or None."""
-        ring = self.cring if coarse else self.ring
-        for a in self.states:
-            x = (self.to_coarse(a) if coarse else a.state)
-            if x is not None and same_state(x.x, state.x, ring, self.thick):
-                return a.id
-        return None
-
-    def matched(self, sid, search, detail, energy):
-        """Record a candidate that is the known state ``sid``."""
-        rep = self.reports[search]
-        rep.stable += 1
-        a = self.states[sid]
-        if search not in a.found_by:
-            a.found_by.append(search)
-        self.candidates.append(Candidate(search, detail, "converged", energy, 0, sid, False))
-        return sid
-
-    def stabiliser(self, st):
-        """The design symmetries that map the state ``st`` onto itself."""
-        from der.analysis.identity import shape_distance
-
-        return [g for g in self.syms if shape_distance(g.image(st.state.x), st.state.x)
-                < SAME_SHAPE]
-
-    def _saddle(self, x):
-        from der.analysis.identity import shape_distance
-
-        if all(shape_distance(x, y) > SAME_SHAPE for y in self.saddles):
-            self.saddles.append(x.copy())
-
-    def _match(self, state, energy, min_eig, search):
-        for a in self.states:
-            if same_state(a.state.x, state.x, self.ring, self.thick):
-                if search not in a.found_by:
-                    a.found_by.append(search)
-                return a.id, False
-        conf, sym, new_conf = len({a.configuration for a in self.states}), 0, True
-        for a in self.states:
-            if a.symmetry != 0:
-                continue
-            d, k = configuration_distance(a.state.x, state.x, self.syms)
-            if d < SAME_SHAPE:
-                conf, sym, new_conf = a.configuration, k, False
-                break
-        from der.analysis.contact import self_contact
-
-        hit, dmin, _ = self_contact(state.x, self.thick)
-        a = AtlasState(len(self.states), state, float(energy), min_eig,
-                       stacking(self.ring, state.x, self.thick), conf, sym, [search],
-                       bool(hit), float(dmin))
-        self.states.append(a)
-        if new_conf:
-            self._pending.append(a.id)
-        log.info("%s: state %d, U L/GJ = %.6f, configuration %d (%s)", self.scene.name, a.id,
-                 energy, conf, search)
-        return a.id, True
+def _unit_push(v):
+    """The mode ``v`` scaled so that its largest node displacement is 1 (in L)."""
+    return v / np.abs(v.reshape(-1, 4)[:, :3]).max()
 
 
 # ---------------------------------------------------------------------- the searches
@@ -294,8 +66,7 @@ def search_relax(atlas: Atlas):
         flat = flat_state(ring)
         st = stability(model, flat, n_eigs=2, want_vectors=True)
         for k in range(st.modes.shape[1]):
-            v = st.modes[:, k]
-            v = v / np.abs(v.reshape(-1, 4)[:, :3]).max()
+            v = _unit_push(st.modes[:, k])
             starts += [(f"mode {k} {'+-'[i]}", flat.moved(sg * amp * v))
                        for i, sg in enumerate((1.0, -1.0))]
     rep.planned = len(starts)
@@ -350,14 +121,11 @@ def search_paths(atlas: Atlas):
             d = deflated_newton(atlas.cmodel, p.state, [], tol=spec.tol)  # Newton at target
             what = f"{'main path' if k == 0 else f'branch {k}'} at {param} = {p.lam:.4g}"
             if not d.converged:
-                atlas.candidates.append(Candidate("paths", what, d.status, None, None, None))
-                rep.candidates += 1
+                atlas.reject("paths", what, d.status)
                 continue
             st = stability(atlas.cmodel, d.state, 4)
             if not st.stable:
-                atlas.candidates.append(Candidate("paths", what, "unstable on the path",
-                                                  d.energy, st.index, None))
-                rep.candidates += 1
+                atlas.reject("paths", what, "unstable on the path", d.energy, st.index)
                 continue
             atlas.consider(atlas.to_fine(d.state), "paths", what)
     rep.note = f"{param} from 0 to {stop:g}: " + ", ".join(
@@ -366,48 +134,6 @@ def search_paths(atlas: Atlas):
 
 
 # ---------------------------------------------------------------------- bending
-
-def load_sites(ring, kinds):
-    """The load sites: ("edge", k) the middle of side k, ("corner", k) joint k."""
-    return [(kind, k) for kind in ("edge", "corner") if kind + "s" in kinds
-            for k in range(ring.sides)]
-
-
-def site_edge(ring, site) -> int:
-    """The discrete edge that carries the load at ``site`` (as der.solvers.paths.loaded_edges)."""
-    kind, k = site
-    if kind == "corner":
-        if len(ring.joints):
-            return int(ring.joints[k % ring.sides])
-        idx = np.nonzero(ring.edge_label == ring.sides + (k % ring.sides))[0]
-        return int(idx[len(idx) // 2])
-    return int(ring.side_start[k % ring.sides] + ring.edges_per_side // 2)
-
-
-def load_classes(ring, syms, kinds):
-    """Representatives of the unordered pairs of load sites up to the design's symmetry, each
-    with the size of its orbit."""
-    sites = load_sites(ring, kinds)
-
-    def image(site, s):
-        kind, k = site
-        return (kind, (s.sides if kind == "edge" else s.corners)[k])
-
-    seen, out = set(), []
-    for i, a in enumerate(sites):
-        for b in sites[i + 1:]:
-            pair = tuple(sorted((a, b)))
-            if pair in seen:
-                continue
-            orbit = {tuple(sorted((image(a, s), image(b, s)))) for s in syms}
-            seen |= orbit
-            out.append((pair, len(orbit)))
-    return out
-
-
-def site_name(pair) -> str:
-    return " + ".join(f"{kind} {k}" for kind, k in pair)
-
 
 def bend_from(atlas: Atlas, st: AtlasState, pair, direction):
     """One bending path from the atlas state ``st`` (on the search mesh) with the loads at the
@@ -428,53 +154,6 @@ def bend_from(atlas: Atlas, st: AtlasState, pair, direction):
     return cont.run(s0, 0.0, direction * 2 * math.pi, ds=ds, ds_min=ds_min, ds_max=ds_max,
                     max_points=atlas.spec.max_points, direction=float(direction),
                     time_budget_s=max(1.0, atlas.left()))
-
-
-def _releases(points):
-    """(point index, Theta, kind) of every zero-moment point and fold of a bending path, in
-    path order (the start itself left out)."""
-    from der.solvers.paths import bending_extrema
-
-    out = []
-    for e in bending_extrema(points):
-        i = next(k for k, p in enumerate(points) if p is e["point"])
-        if abs(e["theta"]) > 1e-9:
-            out.append((i, e["theta"], e["kind"]))
-    out += [(i, p.lam, "fold") for i, p in enumerate(points) if p.event == "fold"]
-    return sorted(out)
-
-
-def release_path(atlas: Atlas, st: AtlasState, pair, direction, path):
-    """Release and relax every zero-moment point and fold of ``path``; record the transitions
-    (the first landing in each state other than the start)."""
-    from der.solvers.newton import relax
-
-    pts = path.points
-    U0 = pts[0].energy
-    landed = set()
-    for i, theta, kind in _releases(pts):
-        if atlas.left() <= 0:
-            return "budget"
-        r = relax(atlas.cmodel, pts[i].state, tol=atlas.spec.tol, homotopy=())
-        what = f"from state {st.id}, {site_name(pair)}, Theta/pi = {theta / math.pi:+.4f} ({kind})"
-        if not r.converged:
-            atlas.candidates.append(Candidate("bending", what, r.status, None, None, None))
-            atlas.reports["bending"].candidates += 1
-            continue
-        sid = atlas.known(r.state, coarse=True)  # a known state, recognised on the search mesh
-        if sid is not None:
-            atlas.reports["bending"].candidates += 1
-            atlas.reports["bending"].converged += 1
-            atlas.matched(sid, "bending", what + " (on the search mesh)", r.energy)
-        else:
-            sid = atlas.consider(atlas.to_fine(r.state), "bending", what)
-        if sid is None or sid == st.id or sid in landed:
-            continue
-        landed.add(sid)
-        barrier = max(p.energy for p in pts[: i + 1]) - U0
-        atlas.transitions.append(Transition(st.id, site_name(pair), direction, theta, kind, sid,
-                                            float(barrier)))
-    return "done"
 
 
 def search_bending(atlas: Atlas, done: set, stop_at):
@@ -535,7 +214,7 @@ def search_deflation(atlas: Atlas, done: set, stop_at):
         for k, sg, amp in pushes:
             if atlas.left() <= 0:
                 return "budget"
-            v = ev.modes[:, k] / np.abs(ev.modes[:, k].reshape(-1, 4)[:, :3]).max()
+            v = _unit_push(ev.modes[:, k])
             rep.runs += 1
             known = [a.state.x for a in atlas.states] + atlas.saddles
             d = deflated_newton(model, st.state.moved(sg * amp * v), known,
