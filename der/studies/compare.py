@@ -191,6 +191,34 @@ def _same_energy(a, b, rtol=1e-7):
     return abs(a - b) <= rtol * max(abs(a), abs(b)) + ZERO_ENERGY
 
 
+@dataclass
+class _Ladder:
+    """What every DER run of a comparison shares: the scene, its BVP problem, the DER and BVP
+    tolerances, and the callback shown each row."""
+
+    scene: object
+    problem: object
+    tol: float
+    bvp_tol: float
+    progress: object = None
+
+    def run(self, npe, start=None) -> _Run:
+        """DER on ``npe`` nodes per edge (from ``start(ring)`` if given), and where it
+        converged the BVP started from its shape, attached to its row."""
+        row, ring, model, r = _run_der(self.scene, npe, self.tol, start=start)
+        sol = None
+        if row.der_converged:
+            sol, dt = _seeded_bvp(self.problem, ring, model, r.state, self.bvp_tol)
+            _attach(row, sol, dt, ring, r.state)
+        return _Run(row, sol)
+
+
+@dataclass
+class _Run:
+    row: CompareRow
+    sol: object = None   # its BVP solution (None: DER did not converge)
+
+
 def compare_scene(scene, nodes_per_edge=None, tol=None, bvp_tol=BVP_TOL, progress=None):
     """Relax ``scene`` by DER on each mesh of the ladder and compare with the BVP.
 
@@ -206,32 +234,45 @@ def compare_scene(scene, nodes_per_edge=None, tol=None, bvp_tol=BVP_TOL, progres
     ladder = tuple(nodes_per_edge or (spec.nodes_per_edge if spec else (10, 20, 40, 80, 160)))
     tol = tol if tol is not None else (spec.tol if spec else 1e-10)
     t0 = time.perf_counter()
-    problem = bvp_problem(scene)
+    lad = _Ladder(scene, bvp_problem(scene), tol, bvp_tol, progress)
     _run_der(scene, ladder[0], max(tol, 1e-6))  # warm-up: the cost axis measures solving only
-    rows, runs = [], []
+    runs = []
     for npe in ladder:
-        row, ring, model, r = _run_der(scene, npe, tol)
-        runs.append((row, ring, model, r))
-        rows.append(row)
-        if row.der_converged:
-            sol, dt = _seeded_bvp(problem, ring, model, r.state, bvp_tol)
-            _attach(row, sol, dt, ring, r.state)
-            row._sol = sol
+        runs.append(lad.run(npe))
         if progress:
-            progress(row)
-    imperfect = len(set(scene.ring.edge_length_factors)) > 1
+            progress(runs[-1].row)
+    rows = [run.row for run in runs]
+    target, how = _target(lad, runs)
+    branches = _number_branches(rows, target)
+    if target is not None:
+        rows += _runs_on_target(lad, rows, target)
+    res = Comparison(rows, target, how, None if target is None else float(target.U),
+                     None, None, "ok", "", branches, scene=scene)
+    _conclude(res, ladder)
+    res.wall_time_s = time.perf_counter() - t0
+    return res
+
+
+def _target(lad, runs):
+    """The target equilibrium (a BvpSolution, or None) and how it was found."""
     target, how = None, ""
-    if imperfect:
-        target = _continued_bvp(problem, bvp_tol)
+    if len(set(lad.scene.ring.edge_length_factors)) > 1:  # an imperfection
+        target = _continued_bvp(lad.problem, lad.bvp_tol)
         how = "BVP continuation in kappa from the flat ring (the imperfection's branch)"
         if target is None or not target.success:
             target, how = None, "continuation failed; "
     if target is None:
-        done = [r for r in rows if getattr(r, "_sol", None) is not None and r.bvp_success]
+        done = [run for run in runs if run.sol is not None and run.row.bvp_success]
         if done:
-            target = done[-1]._sol
-            how += f"BVP started from the finest converged DER run ({done[-1].nodes_per_edge} " \
-                   "nodes per edge)"
+            target = done[-1].sol
+            how += (f"BVP started from the finest converged DER run "
+                    f"({done[-1].row.nodes_per_edge} nodes per edge)")
+    return target, how
+
+
+def _number_branches(rows, target) -> list:
+    """Number the equilibria the rows' BVP solutions reached by energy (0: the target), each
+    row's ``branch``; returns their energies."""
     branches = []
     if target is not None:
         branches.append(target.U)
@@ -245,31 +286,34 @@ def compare_scene(scene, nodes_per_edge=None, tol=None, bvp_tol=BVP_TOL, progres
         else:
             branches.append(row.U_bvp)
             row.branch = len(branches) - 1
-    # runs off the target: relax DER again from the target's shape
-    if target is not None:
-        for row, ring, model, r in list(runs):
-            if row.branch == 0 or (row.der_converged and row.branch is None):
-                continue          # on the target, or its own BVP failed: nothing to redo
-            new, ring2, model2, r2 = _run_der(scene, row.nodes_per_edge, tol,
-                                              start=lambda rg: der_state_from_bvp(target, rg))
-            if new.der_converged:
-                sol, dt = _seeded_bvp(problem, ring2, model2, r2.state, bvp_tol)
-                _attach(new, sol, dt, ring2, r2.state)
-                new.branch = 0 if _same_energy(target.U, sol.U) else None
-            rows.append(new)
-            if progress:
-                progress(new)
+    return branches
+
+
+def _runs_on_target(lad, rows, target) -> list:
+    """The runs off the target relaxed again from the target's shape: their new rows."""
+    new_rows = []
     for row in rows:
-        row.__dict__.pop("_sol", None)
-    res = Comparison(rows, target, how, None if target is None else float(target.U),
-                        None, None, "ok", "", branches, scene=scene)
+        if row.branch == 0 or (row.der_converged and row.branch is None):
+            continue          # on the target, or its own BVP failed: nothing to redo
+        run = lad.run(row.nodes_per_edge, start=lambda rg: der_state_from_bvp(target, rg))
+        if run.sol is not None:
+            run.row.branch = 0 if _same_energy(target.U, run.sol.U) else None
+        new_rows.append(run.row)
+        if lad.progress:
+            lad.progress(run.row)
+    return new_rows
+
+
+def _conclude(res, ladder) -> None:
+    """The fitted orders on the target rows, the status and the message of ``res``."""
+    target = res.target
     tr = res.target_rows()
     res.energy_order = fit_order([r.h for r in tr], [r.energy_error if r.energy_error is not None
                                                      else r.energy_abs_error for r in tr])
     res.shape_order = fit_order([r.h for r in tr], [r.shape_error for r in tr])
     if target is not None and abs(target.U) <= ZERO_ENERGY:
         res.energy_order = None   # a stress-free target: DER's energy is zero to round-off too
-    nconv = sum(r.der_converged for r in rows if r.der_start == "flat")
+    nconv = sum(r.der_converged for r in res.rows if r.der_start == "flat")
     if target is None:
         res.status, res.message = "bvp_failed", "no converged BVP solution"
     elif nconv < len(ladder):
@@ -282,8 +326,6 @@ def compare_scene(scene, nodes_per_edge=None, tol=None, bvp_tol=BVP_TOL, progres
         res.message = f"{len(tr)} meshes on the target equilibrium"
     if target is not None and abs(target.U) <= ZERO_ENERGY:
         res.message += "; the target is stress-free (U = 0): no relative energy error"
-    res.wall_time_s = time.perf_counter() - t0
-    return res
 
 
 def _attach(row, sol, dt, ring, state):
