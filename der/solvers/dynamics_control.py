@@ -59,7 +59,6 @@ class Integrator:
         self.am = None           # its rate of change over the last two steps
         self.h_last = None
         self.steps = self.rejected = self.newton_iterations = self.shifted_steps = 0
-        self.last = None
 
     def kinetic_of(self, v):
         return 0.5 * float(v @ (self.mass * v))
@@ -151,5 +150,4 @@ class Integrator:
         self.steps += 1
         self.shifted_steps += st.shifted
         st.h = h
-        self.last = st
         return st
