@@ -13,7 +13,10 @@ The public API (docs/api.md), imported lazily so that ``import der`` stays light
 The package is layered, imports only downward: cli -> studies -> solvers -> analysis -> bvp ->
 model / output -> kernels / scene (docs/architecture.md).
 """
-from der._version import __version__  # noqa: F401
+import sys as _sys
+import types as _types
+
+from der._version import __version__
 
 _API = ("load_scene", "relax", "path", "bend", "states", "simulate", "bvp", "compare", "run",
         "sweep", "load_state", "load_results", "SavedState", "reference")
@@ -46,8 +49,6 @@ def __dir__():
 
 # ``der.bvp`` is both the BVP solver package and the BVP study ``der.bvp(scene, ...)``: when the
 # import system sets the subpackage on ``der``, it is given a class that makes it callable.
-import sys as _sys  # noqa: E402
-import types as _types  # noqa: E402
 
 
 class _BvpPackage(_types.ModuleType):

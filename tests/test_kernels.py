@@ -18,6 +18,7 @@ import pytest
 
 from der.kernels import reference as R
 from der.kernels import rod as K
+from der.model.rod import RodModel
 from der.solvers.start import flat_state
 
 RINGS = {
@@ -43,8 +44,13 @@ def term_stiffness(S, ea, term):
     return S, ea
 
 
+TERM_SETS = {"stretch": ("stretch",), "bend": ("bend",), "twist": ("twist",), "total": None}
+
+
 class Case:
-    """A perturbed state of a built ring and everything needed to evaluate its energy."""
+    """A perturbed state of a built ring and everything needed to evaluate its energy: the twin
+    with the other terms' stiffness zeroed (:func:`term_stiffness`), the kernel through
+    ``RodModel``'s ``terms``."""
 
     def __init__(self, build, ring_key, term="total", seed=3, ea=EA_TEST):
         _, self.ring, self.model = build(*RINGS[ring_key])
@@ -55,7 +61,16 @@ class Case:
         dq[:, :3] = 0.1 * ring.vlen[:, None] * rng.standard_normal((n, 3))  # ~ edge / 10
         dq[:, 3] = 0.3 * rng.standard_normal(n)
         self.s = flat_state(ring).moved(dq.ravel())
-        self.S, self.ea = term_stiffness(ring.S, np.full(n, float(ea)), term)
+        self.term = term
+        self.full_ea = np.full(n, float(ea))
+
+    @property
+    def S(self):
+        return term_stiffness(self.ring.S, self.full_ea, self.term)[0]
+
+    @property
+    def ea(self):
+        return term_stiffness(self.ring.S, self.full_ea, self.term)[1]
 
     def twin_args(self):
         s, r = self.s, self.ring
@@ -65,9 +80,12 @@ class Case:
         return R.energy(q, *self.twin_args())
 
     def kernel(self, want_hess=True):
-        s, r = self.s, self.ring
-        return K.energy_grad_hess(s.x, s.theta, s.u, s.mref, r.lbar, r.kbar, r.mbar, self.S,
-                                  self.ea, want_hess)
+        """(E, g, hv, hs) of the term (hv, hs None without ``want_hess``)."""
+        model = RodModel(self.ring, ea=self.full_ea)
+        terms = TERM_SETS[self.term]
+        if want_hess:
+            return model.local_hessians(self.s, terms=terms)
+        return (*model.energy_grad(self.s, terms=terms), None, None)
 
 
 def slope(hs, errs):
@@ -104,7 +122,7 @@ def test_kernel_energy_matches_twin(build, ring_key, ea):
     for seed in range(3):
         c = Case(build, ring_key, seed=seed, ea=EA_TEST if ea is None else ea)
         if ea is None:
-            c.ea = c.ring.ea
+            c.full_ea = c.ring.ea
         E, _, _, _ = c.kernel(False)
         Et = c.twin(c.s.q)
         assert abs(E - Et) <= 1e-12 * abs(Et)

@@ -44,3 +44,40 @@ def test_kernels_and_scene_import_nothing_above_them():
     for where, here, there in _imports():
         if here in ("kernels", "scene"):
             assert there in (here, "linalg", "data", "_version"), where
+
+
+def _module_graph():
+    """der's modules and, for each, the der modules it imports (module level and in functions):
+    ``from der.a import b`` names the module der.a.b where there is one, else der.a."""
+    mods = {}
+    for f in DER.rglob("*.py"):
+        parts = ("der",) + f.relative_to(DER).with_suffix("").parts
+        mods[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = f
+    graph = {m: set() for m in mods}
+    for m, f in mods.items():
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.Import):
+                graph[m] |= {a.name for a in node.names if a.name in mods}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                for a in node.names:
+                    sub = f"{node.module}.{a.name}"
+                    if sub in mods or node.module in mods:
+                        graph[m].add(sub if sub in mods else node.module)
+    return graph
+
+
+def test_no_import_cycle():
+    """No module of der reaches itself through its imports (module level or function level)."""
+    graph = _module_graph()
+    cycles = []
+    for start in graph:
+        stack, seen = [(start, (start,))], set()
+        while stack:
+            m, path = stack.pop()
+            for nxt in graph[m]:
+                if nxt == start:
+                    cycles.append(" -> ".join(path + (nxt,)))
+                elif nxt not in seen:
+                    seen.add(nxt)
+                    stack.append((nxt, path + (nxt,)))
+    assert not cycles, "\n".join(sorted(set(cycles))[:10])

@@ -149,3 +149,56 @@ def test_rest_state_kernel_matches_its_numpy_twin(name):
         np.testing.assert_allclose(a[0], b[0], rtol=0, atol=1e-12)
         np.testing.assert_allclose(a[1], b[1], rtol=0, atol=1e-12)
         np.testing.assert_allclose(a[2], b[2], rtol=1e-8, atol=1e-8 * np.abs(b[2]).max())
+
+
+def test_rod_model_is_a_value(build):
+    """Nothing can be assigned into a RodModel; its variants are new models sharing the ring's
+    stencils, and leave the original as it was."""
+    _, ring, model = build(*SCENES["rigid-90-45"])
+    for name in ("kbar", "S", "ea", "contact", "lbar", "rest", "anything"):
+        with pytest.raises(AttributeError, match="RodModel is a value"):
+            setattr(model, name, None)
+    s = perturbed(ring)
+    E0 = model.energy(s)
+    soft = model.with_ea_scale(1e-3)
+    rest = ring.geometry.rest(0.3, 0.0)
+    curved = model.with_rest(rest)
+    assert soft.stencils is model.stencils and curved.stencils is model.stencils
+    assert np.array_equal(soft.ea, 1e-3 * model.ea) and curved.rest is rest
+    assert soft.energy(s) != E0 and curved.energy(s) != E0
+    assert model.energy(s) == E0 and model.ea is ring.ea and model.rest is ring.rest
+
+
+def test_a_path_leaves_the_model_it_was_given_unchanged(build):
+    """Continuation works on the parameter's models: the model passed in keeps its rest state."""
+    from der.solvers.paths import trace_parameter_path
+
+    scene, ring, model = build("square-I", "mesh.nodes_per_edge=12")
+    kbar = model.kbar.copy()
+    res = trace_parameter_path(scene, ring, model, "curvature.out_of_plane", 0.0, 0.3,
+                               stability=False, switch=False, check_resolution=False)
+    assert res[0].completed and res[0].points[-1].lam == 0.3
+    assert np.array_equal(model.kbar, kbar) and model.rest is ring.rest
+
+
+@pytest.mark.parametrize("key", list(SCENES))
+def test_terms_and_strains_add_up_to_the_energy(build, key):
+    """``terms`` selects strains in the quadratic law; with every term it is the total. The
+    strains and moments give the vertex energy r . S r / 2 and the stretching energy."""
+    _, ring, model = build(*SCENES[key])
+    s = perturbed(ring)
+    E = model.energy(s)
+    assert model.energy(s, terms=("stretch", "bend", "twist", "contact")) == E
+    parts = [model.energy(s, terms=(t,)) for t in ("stretch", "bend", "twist")]
+    assert all(p > 0 for p in parts)
+    st = model.strains(s)
+    r = np.column_stack([st.kappa - model.kbar, st.twist - model.mbar])
+    vertex = 0.5 * np.einsum("ia,ia->", r, model.moments(s))
+    stretch = 0.5 * np.sum(model.ea * model.lbar * st.stretch ** 2)
+    assert np.isclose(vertex + stretch, E, rtol=1e-12, atol=0)
+    assert np.isclose(stretch, parts[0], rtol=1e-12, atol=0)
+    # bending plus twisting is the vertex energy less the bend-twist coupling of the joints
+    coupling = np.einsum("ia,iab,ib->", r[:, :2], model.S[:, :2, 2:], r[:, 2:])
+    assert np.isclose(parts[1] + parts[2] + coupling, vertex, rtol=1e-12, atol=0)
+    with pytest.raises(ValueError, match="terms: unknown"):
+        model.energy(s, terms=("bending",))

@@ -141,9 +141,9 @@ def test_rest_state_never_divides_by_zero():
 
 
 def test_mesh_too_big_for_memory(capsys, monkeypatch):
-    from der.scene import parse
+    from der.scene import mesh
 
-    monkeypatch.setattr(parse, "memory_limit_bytes", lambda: 2e9)
+    monkeypatch.setattr(mesh, "memory_limit_bytes", lambda: 2e9)
     code = cli.main(["check", SQUARE, "--set", "mesh.nodes_per_edge=100000"])
     line = _err_line(capsys)
     assert code == 2
@@ -163,7 +163,7 @@ def test_mesh_refused_under_a_1_gb_limit(tmp_path):
                        capture_output=True, timeout=120, preexec_fn=limit)
     assert r.returncode == 2, r.stderr
     assert "more than the 1.07 GB available" in r.stderr and len(r.stderr.splitlines()) == 1
-    from der.scene.parse import memory_estimate_bytes
+    from der.scene.mesh import memory_estimate_bytes
     assert memory_estimate_bytes(8000) < 0.5e9
 
 

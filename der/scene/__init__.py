@@ -6,10 +6,10 @@
 """
 from der.scene.errors import SceneError
 from der.scene.overrides import apply_overrides, parse_override
-from der.scene.parse import load_scene, scene_from_dict
+from der.scene.parse import Scene, load_scene, scene_from_dict
 from der.scene.specs import (STUDIES, BendingSpec, StatesSpec, BvpSpec, CompareSpec, CurvatureSpec,
                              DynamicsSpec, MaterialSpec, MeshSpec, OutputSpec, PathSpec, RelaxSpec,
-                             RingSpec, Scene, SectionSpec, StabilitySpec)
+                             RingSpec, SectionSpec, StabilitySpec)
 
 __all__ = ["SceneError", "load_scene", "scene_from_dict", "parse_override", "apply_overrides",
            "Scene", "RingSpec", "SectionSpec", "MaterialSpec", "CurvatureSpec", "MeshSpec",

@@ -6,7 +6,6 @@ file, except the bending angle which the file gives in radians). Curvatures are 
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 
@@ -169,90 +168,3 @@ class OutputSpec:
 
 
 STUDIES = ("relax", "stability", "dynamics", "path", "bending", "states", "bvp", "compare")
-
-
-@dataclass(frozen=True)
-class Scene:
-    name: str
-    source: str
-    data: dict           # resolved scene: overrides applied, defaults filled in, file units
-    ring: RingSpec
-    section: SectionSpec
-    material: MaterialSpec
-    curvature: CurvatureSpec
-    mesh: MeshSpec
-    output: OutputSpec
-    relax: RelaxSpec | None = None
-    stability: StabilitySpec | None = None
-    dynamics: DynamicsSpec | None = None
-    path: PathSpec | None = None
-    bending: BendingSpec | None = None
-    states: StatesSpec | None = None
-    bvp: BvpSpec | None = None
-    compare: CompareSpec | None = None
-    contact: ContactSpec | None = None  # self-contact barrier; None: the rod passes through itself
-
-    @property
-    def studies(self) -> tuple[str, ...]:
-        """Names of the studies this scene asks for, in run order."""
-        return tuple(s for s in STUDIES if getattr(self, s) is not None)
-
-    @property
-    def n_nodes(self) -> int:
-        """Nodes (= discrete edges) of the built ring: n per side plus, with rounded corners,
-        ``mesh.nodes_per_corner`` per corner (der.model.ring.build_ring builds exactly these)."""
-        per_side = self.mesh.nodes_per_edge
-        if self.ring.corners == "rounded":
-            per_side += self.mesh.nodes_per_corner
-        return self.ring.sides * per_side
-
-    @property
-    def kappa_n(self) -> float:
-        """Out-of-plane natural curvature magnitude, 1/m."""
-        return 2 * math.pi * self.curvature.out_of_plane / self.ring.edge_length
-
-    @property
-    def kappa_0(self) -> float:
-        """In-plane natural curvature magnitude, 1/m."""
-        return 2 * math.pi * self.curvature.in_plane / self.ring.edge_length
-
-    def with_values(self, values: dict, check_mesh: bool = True) -> "Scene":
-        """A new validated scene with each ``key: value`` of ``values`` set. ``check_mesh``:
-        refuse a mesh that cannot resolve the natural curvature, also the largest the scene's
-        path reaches (off only for scenes made coarser on purpose, such as the multilevel
-        start's coarse levels, which only start the next level)."""
-        from der.scene.overrides import apply_overrides
-        from der.scene.parse import check_mesh as check, scene_from_dict
-
-        scene = scene_from_dict(apply_overrides(self.data, list(values.items())), self.name,
-                                self.source, check_mesh=False)
-        if check_mesh:
-            check(scene)
-        return scene
-
-    def with_table(self, table: str, check_mesh: bool = True) -> "Scene":
-        """This scene, or with the study table ``table`` at its defaults if it has none (the
-        mesh checked against the new table's range unless ``check_mesh`` is False: for a
-        caller that sets the range next)."""
-        if getattr(self, table) is not None:
-            return self
-        from der.scene.parse import check_mesh as check, scene_from_dict
-
-        scene = scene_from_dict(dict(self.data, **{table: {}}), self.name, self.source,
-                                check_mesh=False)
-        if check_mesh:
-            check(scene)
-        return scene
-
-    def to_toml(self) -> str:
-        """The resolved scene (defaults filled in, overrides applied) as TOML text, which
-        :func:`der.load_scene` reads back to the same scene."""
-        import tomli_w
-
-        head = f"# {self.name}: resolved by der from {self.source}\n"
-        return head + tomli_w.dumps(self.data)
-
-    def with_value(self, key: str, value) -> "Scene":
-        """A new validated scene with ``key`` (a path such as ``curvature.out_of_plane``) set:
-        :meth:`with_values` with one key."""
-        return self.with_values({key: value})

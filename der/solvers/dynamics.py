@@ -302,8 +302,7 @@ def dynamic_relax(model, start, scene, tol=1e-8, max_iter=200, polish=True, dr_t
                 it.kinetic = 0.0
             k_prev = it.kinetic
             _, g = model.energy_grad(it.state)
-            Q = model.rigid_modes(it.state)
-            gn = float(np.abs(g - Q @ (Q.T @ g)).max())
+            gn = float(np.abs(model.rigid(it.state).project(g)).max())
             hist.append((it.elastic, gn, st.h, st.iterations))
             if st.iterations <= 4:
                 it.dt = min(2.0 * st.h, dt_max)

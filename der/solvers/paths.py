@@ -49,7 +49,7 @@ def trace_parameter_path(scene, ring, model, param, start, stop, ds=0.01, ds_min
                          progress=None, time_budget_s=900.0, check_resolution=True):
     """Trace equilibria in ``param`` from ``start`` to ``stop``. Returns a list of PathResults:
     the main path, then one per branch point followed (``switch``). A mesh that cannot resolve
-    the largest curvature of the range (fewer than der.scene.parse.MIN_NODES_PER_TURN nodes per
+    the largest curvature of the range (fewer than der.scene.mesh.MIN_NODES_PER_TURN nodes per
     turn) gives one PathResult with status ``under_resolved`` and no point, unless
     ``check_resolution`` is off (tests of the algorithm on deliberately coarse meshes)."""
     if param not in CURVATURE_PARAMS:
@@ -97,9 +97,9 @@ def trace_parameter_path(scene, ring, model, param, start, stop, ds=0.01, ds_min
 
 def _under_resolved(ring, param, curv, peak):
     """Why the mesh cannot resolve the path's largest curvature ``peak`` (the scene check of
-    der.scene.parse.mesh_problem, for callers that build the path's range themselves), or
+    der.scene.mesh.mesh_problem, for callers that build the path's range themselves), or
     None: fewer than MIN_NODES_PER_TURN nodes per turn on a straight edge."""
-    from der.scene.parse import MIN_NODES_PER_TURN
+    from der.scene.mesh import MIN_NODES_PER_TURN
 
     c = list(curv)
     c[0 if param == "curvature.out_of_plane" else 1] = peak
