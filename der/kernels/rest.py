@@ -1,5 +1,5 @@
 """Numba kernel of the ring's rest state: rest curvatures, twists and vertex stiffnesses from
-the natural curvature of each edge (numpy twin: ``der.model.ring.rest_quantities_numpy``).
+the natural curvature of each edge (numpy twin: ``der.kernels.reference.rest_state``).
 A continuation in natural curvature redoes it at every Newton iteration."""
 import numpy as np
 from numba import njit
@@ -29,7 +29,7 @@ def _rodrigues(w0, w1, w2, out):
 
 @njit(cache=True)
 def _from_rotation(R):
-    """(kappa_1, kappa_2, twist) of the rotation R (``der.model.ring.rest_from_rotation``)."""
+    """(kappa_1, kappa_2, twist) of the rotation R (twin: ``reference.strains_of_rotations``)."""
     tf0, tf1, tf2 = R[0, 2], R[1, 2], R[2, 2]
     chi = 1.0 + tf2
     kb0, kb1 = -2.0 * tf1 / chi, 2.0 * tf0 / chi
@@ -71,8 +71,9 @@ def _inv3(A):
 
 @njit(cache=True)
 def _joint_stiffness(Kmat, la, lb, R, h, out):
-    """Stiffness of a rigid joint's vertex into ``out`` (``der.model.ring.joint_stiffness``);
-    plain loops throughout (array expressions are slow to compile)."""
+    """Stiffness of a rigid joint's vertex into ``out`` (derived in ``der.model.joints``; twin
+    ``reference.joint_stiffnesses``); plain loops throughout (array expressions are slow to
+    compile)."""
     Ki = _inv3(Kmat)
     RKR = _mm(_mm(R, Ki), R.T.copy())
     C = np.empty((3, 3))

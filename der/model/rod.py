@@ -106,11 +106,17 @@ TERMS = ("stretch", "bend", "twist", "contact")
 class Strains:
     """The discrete strains of a state: per vertex the integrated material curvatures ``kappa``
     (N, 2) and twist ``twist`` (N,) (reference twist plus the twist angles' difference), and per
-    edge the stretch ``stretch`` (N,) = l / lbar - 1."""
+    edge the stretch ``stretch`` (N,) = l / lbar - 1; with what they come from, the curvature
+    binormals ``binormal`` (N, 3), the material directors ``d1``, ``d2`` (N, 3) and the edge
+    lengths ``length`` (N,)."""
 
     kappa: np.ndarray
     twist: np.ndarray
     stretch: np.ndarray
+    binormal: np.ndarray
+    d1: np.ndarray
+    d2: np.ndarray
+    length: np.ndarray
 
 
 class RigidModes:
@@ -272,11 +278,11 @@ class RodModel:
 
     def strains(self, s) -> Strains:
         """The discrete strains of state ``s`` (the energy's own definitions)."""
-        from der.kernels.reference import vertex_strains
+        from der.kernels.reference import curvature_binormals, vertex_strains
 
         t, le, d1, d2 = K.material_frames(s.x, s.theta, s.u)
         kappa, twist = vertex_strains(t, d1, d2, s.theta, s.mref)
-        return Strains(kappa, twist, le / self.lbar - 1.0)
+        return Strains(kappa, twist, le / self.lbar - 1.0, curvature_binormals(t), d1, d2, le)
 
     def moments(self, s):
         """(N, 3) the moments ``S r`` conjugate to each vertex's strains away from rest, ``r =

@@ -197,8 +197,10 @@ def frame_from_state(ring, model, state, time=0.0, section=None, fields=None,
     Parameters
     ----------
     ring, model, state
-        a built ring (:class:`der.model.ring.Ring`), its :class:`der.model.rod.RodModel` (whose
-        current ``kbar``, ``mbar`` are the natural curvature and twist) and a ``RodState``.
+        a built ring (:class:`der.model.ring.Ring`), the :class:`der.model.rod.RodModel` of the
+        frame (whose ``kbar``, ``mbar`` are the natural curvature and twist; its strains,
+        :meth:`~der.model.rod.RodModel.strains`, give the curvatures and twist) and a
+        ``RodState``.
     time : float
         the frame's ``.pvd`` timestep (see :class:`RingFrame`).
     section : object with ``width``, ``height`` (m), optional
@@ -219,14 +221,10 @@ def frame_from_state(ring, model, state, time=0.0, section=None, fields=None,
         rate ``(m - mbar) / l`` (away from the natural twist, so that a rigid joint's built-in
         twist does not show) per node in 1/m, ``l`` the vertex's Voronoi length.
     """
-    from der.kernels.rod import material_frames
-
     L = ring.L
     es_, eb_, et_, ev, es = model.energy_parts(state)
-    t, le, d1, d2 = material_frames(state.x, state.theta, state.u)
-    te = np.roll(t, 1, axis=0)
-    kb = 2 * np.cross(te, t) / (1 + np.einsum("ij,ij->i", te, t))[:, None]
-    m = state.theta - np.roll(state.theta, 1) + state.mref
+    st = model.strains(state)
+    d1, d2, le = st.d1, st.d2, st.length
     scale = ring.energy_scale
     dens = (0.5 * (ev + np.roll(ev, -1)) + es) * scale / (le * L)
     w = section.width if section is not None else 0.0
@@ -239,8 +237,8 @@ def frame_from_state(ring, model, state, time=0.0, section=None, fields=None,
     info.update(fields or {})
     return RingFrame(time=float(time), nodes=state.x * L, d1=d1, d2=d2,
                      edge_index=ring.edge_label.astype(int), energy_density=dens,
-                     curvature=np.linalg.norm(kb, axis=1) / vl,
-                     twist=(m - model.mbar) / vl, width=w, height=h,
-                     kappa=material_curvatures(state.x * L, d1, d2, vl),
+                     curvature=np.linalg.norm(st.binormal, axis=1) / vl,
+                     twist=(st.twist - model.mbar) / vl, width=w, height=h,
+                     kappa=st.kappa / vl[:, None],
                      kappa_bar=np.asarray(model.kbar) / vl[:, None],
                      arclength=node_arclength(state.x * L), loaded=loaded, fields=info)
