@@ -54,31 +54,18 @@ class ReconvergeResult:
 
 
 def _quat(R):
-    """Unit quaternion (4,) of a rotation matrix (Shepperd's method)."""
-    tr = np.trace(R)
-    i = int(np.argmax([tr, R[0, 0], R[1, 1], R[2, 2]]))
-    if i == 0:
-        w = math.sqrt(1.0 + tr) * 2
-        q = [0.25 * w, (R[2, 1] - R[1, 2]) / w, (R[0, 2] - R[2, 0]) / w, (R[1, 0] - R[0, 1]) / w]
-    elif i == 1:
-        w = math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2]) * 2
-        q = [(R[2, 1] - R[1, 2]) / w, 0.25 * w, (R[0, 1] + R[1, 0]) / w, (R[0, 2] + R[2, 0]) / w]
-    elif i == 2:
-        w = math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2]) * 2
-        q = [(R[0, 2] - R[2, 0]) / w, (R[0, 1] + R[1, 0]) / w, 0.25 * w, (R[1, 2] + R[2, 1]) / w]
-    else:
-        w = math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1]) * 2
-        q = [(R[1, 0] - R[0, 1]) / w, (R[0, 2] + R[2, 0]) / w, (R[1, 2] + R[2, 1]) / w, 0.25 * w]
-    q = np.array(q)
-    return q / np.linalg.norm(q)
+    """Unit quaternion (w, x, y, z) of a rotation matrix (scipy's, Shepperd's method)."""
+    from scipy.spatial.transform import Rotation
+
+    x = Rotation.from_matrix(R).as_quat()
+    return np.r_[x[3], x[:3]]
 
 
 def _rotvec(R):
     """Rotation vector of a rotation matrix (angle below pi)."""
-    c = min(1.0, max(-1.0, 0.5 * (np.trace(R) - 1.0)))
-    ang = math.acos(c)
-    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    return 0.5 * v * (1.0 if ang < 1e-8 else ang / math.sin(ang))
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(R).as_rotvec()
 
 
 def _segment_ranges(problem):
