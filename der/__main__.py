@@ -1,6 +1,4 @@
 """``python -m der``: the same as the ``der`` command."""
-import sys
+from der.cli import console
 
-from der.cli import main
-
-sys.exit(main())
+console()

@@ -342,8 +342,28 @@ def _on_sigint(signum, frame):
     raise KeyboardInterrupt
 
 
+def console() -> None:
+    """The ``der`` console script: :func:`main`, then the process ends at once. Everything is
+    written and flushed by then (results folders are complete, stdout and stderr flushed,
+    logging shut down); what is skipped is the interpreter's teardown, which with numba's
+    compiled kernels loaded takes 0.2-0.3 s (llvmlite's finalizers) that a user waits for."""
+    import logging
+
+    rc = main()
+    try:
+        sys.stdout.flush()
+    except (BrokenPipeError, ValueError):
+        pass
+    try:
+        sys.stderr.flush()
+    except ValueError:
+        pass
+    logging.shutdown()
+    os._exit(rc)
+
+
 def main(argv=None) -> int:
-    """Entry point of the ``der`` console script; returns the exit code."""
+    """Entry point of the ``der`` command, for calling from Python; returns the exit code."""
     debug = os.environ.get("DER_DEBUG") == "1"
     argv = sys.argv[1:] if argv is None else list(argv)
     _interrupted.clear()

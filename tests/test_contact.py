@@ -685,3 +685,22 @@ def test_a_path_with_contact_reports_its_closest_approach_and_contact_event():
     assert "contact" in kinds and "self_contact" not in kinds
     first = next(e for e in p.events if e.kind == "contact")
     assert first.energy_J == pytest.approx(first.energy_UL_GJ * p.ring.energy_scale)
+
+
+@pytest.mark.parametrize("n", [30, 200, 500])
+def test_small_rings_find_the_kd_trees_candidate_pairs(n, monkeypatch):
+    """Up to DENSE_MAX edges the candidates come from all midpoint distances at once: the same
+    pairs, in the same order, as the KD-tree's."""
+    from der.analysis import contact as C
+
+    rng = np.random.default_rng(n)
+    for _ in range(4):
+        x = np.cumsum(0.05 * rng.standard_normal((n, 3)), axis=0)
+        r = 0.1 + 0.2 * rng.random()
+        dense = list(C.candidate_blocks(x, r, 3))
+        monkeypatch.setattr(C, "DENSE_MAX", 0)
+        tree = list(C.candidate_blocks(x, r, 3))
+        monkeypatch.undo()
+        assert len(dense) == 1 and len(dense[0][0]) > 0
+        for k in range(2):
+            assert np.array_equal(dense[0][k], np.concatenate([b[k] for b in tree]))

@@ -135,7 +135,10 @@ def test_two_seeds_same_atlas_relax_and_paths():
     a = _atlas(**over, **{"states.seeds": [0]})
     b = _atlas(**over, **{"states.seeds": [3, 4]})
     assert a.status == b.status == "completed"
-    assert len(a.states) == 3  # alternating, its image, all up (self-contacting)
+    # alternating, its image, all up (self-contacting), and the stress-free chain's zero-energy
+    # state (self-contacting)
+    assert len(a.states) == 4
+    assert sum(s.energy < 1e-12 for s in a.states) == 1
     _same_atlas(a, b)
 
 
@@ -202,3 +205,22 @@ def test_the_search_mesh_is_not_checked_against_the_scenes_own_path_range():
                          "states.search_nodes_per_edge": 20})
     a = der.states(sc, progress=False)
     assert a.status == "completed" and len(a.states) >= 1
+
+
+@pytest.mark.parametrize("name, closes", [("square-I", True), ("hexagon-I", True),
+                                          ("square-II", False), ("square-slots-90-45", False)])
+def test_stress_free_chain(name, closes):
+    """The chain of rest lengths and rest rotations closes for the type-I designs at 0.5 (their
+    zero-energy states: exactly zero energy before any Newton step) and not for square-II or
+    the 90/45 slots, where it is only a start."""
+    from der.solvers.start import natural_state
+
+    sc = _scene(name)
+    ring, model = build(sc)
+    s, gap = natural_state(ring, sc.curvature.out_of_plane, sc.curvature.in_plane)
+    lengths = np.linalg.norm(np.roll(s.x, -1, axis=0) - s.x, axis=1)
+    if closes:
+        assert gap < 1e-12 and model.energy(s) < 1e-20
+        assert np.allclose(lengths, ring.lbar, rtol=1e-12)
+    else:
+        assert gap > 0.1 and model.energy(s) > 1.0

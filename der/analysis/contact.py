@@ -41,6 +41,18 @@ def default_skip(x, distance):
 
 
 BLOCK = 2048  # edges per block of the KD-tree search: bounds its memory
+DENSE_MAX = 512  # up to this many edges the midpoints' distances are all compared at once
+
+
+def _dense_candidates(mid, r, skip):
+    """The pairs of :func:`candidate_blocks` for a small ring: every midpoint distance (n^2,
+    at most 2 MB here), cheaper than importing and building a KD-tree."""
+    n = len(mid)
+    d2 = np.einsum("ijk,ijk->ij", mid[:, None] - mid[None], mid[:, None] - mid[None])
+    i, j = np.nonzero(np.triu(d2 <= r * r, 1))
+    sep = j - i
+    keep = np.minimum(sep, n - sep) > skip
+    return i[keep].astype(np.int64), j[keep].astype(np.int64)
 
 
 def candidate_blocks(x, radius, skip, block=BLOCK):
@@ -49,7 +61,8 @@ def candidate_blocks(x, radius, skip, block=BLOCK):
 
     The pairs come block by block of ``i`` (``block`` edges at a time), so that memory stays
     O(block x pairs per edge) however fine the mesh: along a smooth rod every edge has
-    ~ 2 radius / l neighbours within ``radius``, all skipped but found by the tree first.
+    ~ 2 radius / l neighbours within ``radius``, all skipped but found by the tree first. Rings
+    of up to ``DENSE_MAX`` edges compare all midpoints at once instead (one block).
 
     Parameters
     ----------
@@ -62,12 +75,15 @@ def candidate_blocks(x, radius, skip, block=BLOCK):
     ------
     i, j : (M,) int64, sorted by ``i`` then ``j``.
     """
-    from scipy.spatial import cKDTree
-
     n = len(x)
     mid = 0.5 * (x + np.roll(x, -1, axis=0))
     lmax = edge_lengths(x).max()
     r = (radius + lmax) * (1 + 1e-12) + 1e-300
+    if n <= DENSE_MAX:
+        yield _dense_candidates(mid, r, skip)
+        return
+    from scipy.spatial import cKDTree
+
     tree = cKDTree(mid)
     for b0 in range(0, n, block):
         sub = cKDTree(mid[b0:b0 + block])

@@ -193,7 +193,7 @@ SCHEMA = {
         "max_iter": (number(integer=True, ge=1), 500),
         "seed": (number(integer=True, ge=0), 0),
         "perturbation": (NONNEG, 1e-3),
-        "start": (choice("perturbed", "eigenvector", "file"), "perturbed"),
+        "start": (choice("perturbed", "eigenvector", "natural", "file"), "perturbed"),
         "multilevel": (boolean, True),
         "state_file": (text, None),
     },
@@ -251,7 +251,8 @@ SCHEMA = {
     "states": {
         "budget_s": (POS, 120.0),
         "seeds": (number_list(number(integer=True, ge=0)), [0, 1, 2]),
-        "start_modes": (choice_list("perturbed", "eigenvector"), ["perturbed", "eigenvector"]),
+        "start_modes": (choice_list("perturbed", "eigenvector", "natural"),
+                        ["perturbed", "eigenvector", "natural"]),
         "searches": (choice_list("relax", "paths", "bending", "deflation"),
                      ["relax", "paths", "bending", "deflation"]),
         "load_points": (choice_list("edges", "corners"), ["edges", "corners"]),

@@ -145,7 +145,7 @@ class CompareSpec:
 class StatesSpec:
     budget_s: float                 # wall-time budget of the whole search, s
     seeds: tuple[int, ...]          # seeds of the perturbed flat ring (relaxation search)
-    start_modes: tuple[str, ...]    # "perturbed" and/or "eigenvector"
+    start_modes: tuple[str, ...]    # "perturbed", "eigenvector", "natural"
     searches: tuple[str, ...]       # "relax", "paths", "bending", "deflation", in that order
     load_points: tuple[str, ...]    # "edges" and/or "corners": the bending search's load sites
     search_nodes_per_edge: int      # mesh of the path and bending searches (0: the scene's)

@@ -51,10 +51,11 @@ def _unit_push(v):
 # ---------------------------------------------------------------------- the searches
 
 def search_relax(atlas: Atlas):
-    """Newton from the flat ring: seeded perturbations, and pushes along its lowest modes."""
+    """Newton from the flat ring (seeded perturbations, and pushes along its lowest modes) and
+    from the ring's stress-free chain (:func:`der.solvers.start.natural_state`)."""
     from der.analysis.stability import stability
     from der.solvers.newton import relax
-    from der.solvers.start import flat_state, perturbed_state
+    from der.solvers.start import flat_state, natural_state, perturbed_state
 
     spec, ring, model = atlas.spec, atlas.ring, atlas.model
     rep = atlas.reports["relax"]
@@ -69,6 +70,10 @@ def search_relax(atlas: Atlas):
             v = _unit_push(st.modes[:, k])
             starts += [(f"mode {k} {'+-'[i]}", flat.moved(sg * amp * v))
                        for i, sg in enumerate((1.0, -1.0))]
+    if "natural" in spec.start_modes:  # the stress-free chain: the zero-energy state if any
+        sc = atlas.scene.curvature
+        s, gap = natural_state(ring, sc.out_of_plane, sc.in_plane)
+        starts.append((f"natural chain (closing gap {gap:.2g})", s))
     rep.planned = len(starts)
     for detail, s in starts:
         if atlas.left() <= 0:

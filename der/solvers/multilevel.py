@@ -135,10 +135,15 @@ def _prolonged(prev, ring):
 
 
 def start_state(scene, ring, model):
-    """The flat ring perturbed as ``[relax]`` says (seeded, or along the lowest mode)."""
+    """The start ``[relax]`` asks for: the flat ring perturbed (seeded, or along its lowest
+    mode), or the stress-free chain."""
     from der.solvers.start import perturbed_state
 
     spec = scene.relax
+    if spec.start == "natural":  # the stress-free chain (its gap spread over the nodes)
+        from der.solvers.start import natural_state
+
+        return natural_state(ring, scene.curvature.out_of_plane, scene.curvature.in_plane)[0]
     if spec.start == "eigenvector":  # along the lowest mode of the flat ring
         from der.analysis.stability import stability
         from der.solvers.start import flat_state

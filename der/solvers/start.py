@@ -101,3 +101,39 @@ def prolong(coarse_ring, coarse_state, ring) -> RodState:
     after = ((mf - sc[b]) % period) < 0.5 * period
     d1[across] = d1c[np.where(after[across], b[across], a[across])]
     return RodState.from_positions(x, d1, mref_guess=ring.mbar.copy())
+
+
+def natural_state(ring, out_of_plane, in_plane):
+    """The ring's stress-free chain: every edge at its rest length, every vertex at its rest
+    rotation (natural curvature and twist, and the joints' rotations), chained from edge 0 of
+    the flat ring; and how far it is from closing. Where the chain closes (``gap`` ~ 0) it is
+    a state of exactly zero energy, and the only one up to rigid motions: the rest rotations
+    and lengths fix the chain. Where it does not, the position gap is spread linearly over the
+    nodes, which makes a start near the ring's least-strained shapes.
+
+    Returns (RodState, gap): ``gap`` the larger of the position gap (/ L) and the angle (rad)
+    between edge 0's frame and the chain's return to it."""
+    from der.kernels.reference import rotation_matrices
+
+    geo = ring.geometry
+    n = ring.n_nodes
+    k1, k2 = geo.curvatures(out_of_plane, in_plane)
+    half = rotation_matrices(0.5 * geo.lbar[:, None] * np.column_stack([k1, k2, np.zeros(n)]))
+    R = np.roll(half, 1, axis=0) @ half  # vertex i: half of edge i - 1, then half of edge i
+    if len(geo.joints):
+        R[geo.joints] = np.roll(half, 1, axis=0)[geo.joints] @ geo.joint_rot @ half[geo.joints]
+    d1 = ring.d1_0[0]
+    e0 = ring.x0[1] - ring.x0[0]
+    t0 = e0 / np.linalg.norm(e0)
+    F = np.empty((n + 1, 3, 3))
+    F[0] = np.column_stack([d1, np.cross(t0, d1), t0])
+    for j in range(1, n + 1):
+        F[j] = F[j - 1] @ R[j % n]
+    x = ring.x0[0] + np.vstack([np.zeros(3), np.cumsum(geo.lbar[:, None] * F[:n, :, 2], axis=0)])
+    gap_x = x[n] - x[0]
+    D = F[0].T @ F[n]
+    turn = np.arctan2(0.5 * np.linalg.norm([D[2, 1] - D[1, 2], D[0, 2] - D[2, 0],
+                                            D[1, 0] - D[0, 1]]), 0.5 * (np.trace(D) - 1.0))
+    gap = max(float(np.linalg.norm(gap_x)), float(turn))
+    x = x[:n] - np.arange(n)[:, None] / n * gap_x
+    return RodState.from_positions(x, F[:n, :, 0], mref_guess=ring.mbar.copy()), gap
