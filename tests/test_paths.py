@@ -383,3 +383,17 @@ def test_der_bending_path_matches_the_bvp_quarter_model(tmp_path):
         Ub = np.interp(th, bvp.param, bvp.U)
         assert abs(np.interp(th, td, Md) - Mb) < 0.05 * max(abs(Mb), 0.3), th
         assert abs(np.interp(th, td, Ud) - Ub) < 0.01 * Ub, th
+
+
+def test_step_control_is_a_record_a_test_can_pin():
+    """The step rules of continuation are one frozen record: its defaults, and how a step
+    grows after a quick corrector, holds after a slower one and shrinks after a slow one."""
+    import dataclasses
+
+    sc = StepControl()
+    assert (sc.ds, sc.ds_min, sc.ds_max, sc.min_cos, sc.max_drift) == (0.02, 1e-5, 0.1, 0.97,
+                                                                        0.25)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        sc.ds = 1.0
+    assert sc.next_ds(0.01, 3) == pytest.approx(0.016) and sc.next_ds(0.01, 6) == 0.01
+    assert sc.next_ds(0.01, 7) == pytest.approx(0.006) and sc.next_ds(0.09, 1) == 0.1

@@ -48,6 +48,11 @@ class BvpSolution:
         return list(zip(self.layout.meshes, self.layout.split(self.z)))
 
     @property
+    def energy(self):
+        """U L / (G J): the name der's continuation uses (``PathPoint.energy``)."""
+        return self.U
+
+    @property
     def kappa(self):
         return self.param if self.which == "kappa" else self.problem.kappa
 
@@ -80,6 +85,11 @@ class BvpPath:
     message: str
     nsteps: int = 0
     nrejected: int = 0
+
+    @property
+    def energy(self):
+        """U L / (G J) per point: the name der's continuation uses."""
+        return self.U
 
     @property
     def folds(self):

@@ -25,6 +25,11 @@ class PathPoint:
     eigs: np.ndarray | None = None      # the lowest few eigenvalues (rigid modes set aside)
     turning: bool = False               # a branch point where t_lam changes sign
 
+    @property
+    def param(self):
+        """The parameter's value: the name the BVP's continuation uses (``BvpSolution.param``)."""
+        return self.lam
+
     def set_stability(self, st):
         """Record a :class:`der.analysis.stability.StabilityResult` (no verdict when it is not
         ``ok``: index and eigenvalues None)."""
