@@ -224,3 +224,32 @@ def test_stress_free_chain(name, closes):
         assert np.allclose(lengths, ring.lbar, rtol=1e-12)
     else:
         assert gap > 0.1 and model.energy(s) > 1.0
+
+
+def test_transition_images_are_transitions():
+    """A snap found from one state, mapped by a design symmetry (bending runs start from one
+    state per configuration), is a snap of the image state: a bending run from it with the
+    mapped loads and sense releases at the same Theta into the mapped landing (checked on the
+    images of releases at minima of U(Theta), which are not ambiguous)."""
+    import math
+
+    from der.solvers.atlas import bend_from, build_atlas
+    from der.solvers.atlas_transitions import _releases
+    from der.solvers.newton import relax
+
+    sc = _scene("square-I", 16, **{"states.search_nodes_per_edge": 0, "states.seeds": [0],
+                                   "states.searches": ["relax", "bending"],
+                                   "states.start_modes": ["perturbed"],
+                                   "states.load_points": ["edges"]}).with_table("states")
+    a = build_atlas(sc)
+    images = [t for t in a.transitions if t.by_symmetry and t.kind == "minimum"]
+    assert images and len({(t.start, t.landing) for t in a.transitions}) > len(
+        {(t.start, t.landing) for t in a.transitions if not t.by_symmetry})
+    for t in images[:2]:
+        path = bend_from(a, a.states[t.start], t.sites, t.direction)
+        landings = []
+        for i, theta, kind in _releases(path.points):
+            r = relax(a.cmodel, path.points[i].state, tol=1e-8, homotopy=())
+            if kind == "minimum" and r.converged and abs(theta - t.theta) < 1e-2 * math.pi:
+                landings.append(a.known(r.state, coarse=True))
+        assert t.landing in landings, (t, landings)

@@ -33,7 +33,7 @@ import numpy as np
 
 from der.solvers.atlas_identity import Atlas, AtlasState, Candidate, SearchReport, Transition
 from der.solvers.atlas_transitions import (load_classes, load_sites, release_path, site_edge,
-                                           site_name)
+                                           site_name, transition_images)
 
 __all__ = ["SEARCH_SHARE", "Atlas", "AtlasState", "Candidate", "SearchReport", "Transition",
            "bend_from", "build_atlas", "load_classes", "load_sites", "release_path",
@@ -256,6 +256,10 @@ def build_atlas(scene, progress=None) -> Atlas:
             _timed(atlas, "deflation", lambda: search_deflation(atlas, deflated, stop), progress)
         if (len(bent), len(deflated)) == before:
             break
+    if "bending" in order:
+        added = transition_images(atlas)
+        atlas.reports["bending"].note += (f"; {added} more transitions as the images of those "
+                                          "found under the design's symmetries")
     atlas.wall_time_s = time.perf_counter() - t0
     return atlas
 

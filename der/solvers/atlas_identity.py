@@ -47,6 +47,8 @@ class Transition:
     kind: str                # "minimum" | "maximum" | "fold"
     landing: int
     barrier: float           # max U L/GJ along the path up to the release, minus the start's
+    sites: tuple = ()        # the load sites, (kind, k) each
+    by_symmetry: int = 0     # 0: a bending run made it; k: its image under design symmetry k
 
 
 @dataclass

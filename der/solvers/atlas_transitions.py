@@ -27,14 +27,16 @@ def site_edge(ring, site) -> int:
     return int(ring.side_start[k % ring.sides] + ring.edges_per_side // 2)
 
 
+def site_image(site, sym):
+    """The load site that the design symmetry ``sym`` maps ``site`` to."""
+    kind, k = site
+    return (kind, (sym.sides if kind == "edge" else sym.corners)[k])
+
+
 def load_classes(ring, syms, kinds):
     """Representatives of the unordered pairs of load sites up to the design's symmetry, each
     with the size of its orbit."""
     sites = load_sites(ring, kinds)
-
-    def image(site, s):
-        kind, k = site
-        return (kind, (s.sides if kind == "edge" else s.corners)[k])
 
     seen, out = set(), []
     for i, a in enumerate(sites):
@@ -42,7 +44,7 @@ def load_classes(ring, syms, kinds):
             pair = tuple(sorted((a, b)))
             if pair in seen:
                 continue
-            orbit = {tuple(sorted((image(a, s), image(b, s)))) for s in syms}
+            orbit = {tuple(sorted((site_image(a, s), site_image(b, s)))) for s in syms}
             seen |= orbit
             out.append((pair, len(orbit)))
     return out
@@ -94,5 +96,41 @@ def release_path(atlas: Atlas, st: AtlasState, pair, direction, path):
         landed.add(sid)
         barrier = max(p.energy for p in pts[: i + 1]) - U0
         atlas.transitions.append(Transition(st.id, site_name(pair), direction, theta, kind, sid,
-                                            float(barrier)))
+                                            float(barrier), sites=tuple(pair)))
     return "done"
+
+
+def transition_images(atlas: Atlas):
+    """Add the images of every transition a bending run found under every design symmetry:
+    bending runs start only from the first state of each configuration, and the image of a
+    snap from state ``a`` to ``b`` under loads at sites ``P`` is a snap from ``g a`` to ``g b``
+    under loads at ``g P``. The bending angle's sense is kept by a rotation of the ring and
+    reversed by a reversal of its traversal direction (the section turns about the tangent) and
+    by a reflection (rotations change sense in a mirror). Returns how many were added."""
+    import dataclasses
+
+    from der.analysis.identity import image_state
+
+    images = {}
+    for k, g in enumerate(atlas.syms[1:], start=1):
+        for a in atlas.states:
+            images[k, a.id] = atlas.known(image_state(atlas.model, a.state, g))
+    seen = {(t.start, t.sites, t.direction, t.landing) for t in atlas.transitions}
+    added = []
+    for t in [t for t in atlas.transitions if t.by_symmetry == 0]:
+        for k, g in enumerate(atlas.syms[1:], start=1):
+            start, landing = images[k, t.start], images[k, t.landing]
+            if start is None or landing is None:
+                continue
+            sites = tuple(sorted(site_image(s, g) for s in t.sites))
+            sense = (-1 if g.reverses else 1) * (-1 if g.improper else 1)
+            key = (start, sites, t.direction * sense, landing)
+            if key in seen:
+                continue
+            seen.add(key)
+            added.append(dataclasses.replace(t, start=start, landing=landing, sites=sites,
+                                             load=site_name(sites),
+                                             direction=t.direction * sense,
+                                             theta=t.theta * sense, by_symmetry=k))
+    atlas.transitions += added
+    return len(added)

@@ -22,7 +22,7 @@ FOLDER = "states"
 COLUMNS = ("state", "configuration", "U_L_GJ", "energy_J", "min_eig", "stacking",
            "self_contact", "found_by", "bvp_U_L_GJ")
 TRANSITION_COLUMNS = ("start", "load", "direction", "theta", "theta_pi", "kind", "landing",
-                      "barrier_U_L_GJ", "barrier_J")
+                      "barrier_U_L_GJ", "barrier_J", "by_symmetry")
 
 BVP_PENDING = ("not run: states.bvp = false (der.studies.states.cross_check re-converges each "
                "state on the full-ring BVP when it is true)")
@@ -96,6 +96,7 @@ class StateAtlas(Result):
             "landing": column([x.landing for x in t], int),
             "barrier_U_L_GJ": column([x.barrier for x in t]),
             "barrier_J": column([x.barrier * scale for x in t]),
+            "by_symmetry": column([x.by_symmetry for x in t], int),
         }
 
     def coverage(self) -> dict:
