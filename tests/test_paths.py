@@ -313,6 +313,62 @@ def test_branch_leaves_a_turning_branch_point_whose_other_tangent_is_rough():
     assert br.points[-1].lam == 2.0
 
 
+def test_branch_leaves_a_turning_branch_point_where_the_other_tangent_fails():
+    """square-inplane (continued in its out-of-plane curvature): the followed branch meets a
+    turning branch point near 1.434 where the corrector fails beside the branch point, so the
+    point is located only to t_lam ~ -0.004, ~0.02 off the other branch; other_tangent's
+    tangent there is 40 degrees off and every step along it failed down to ds_min (the branch
+    ended 'step_too_small' at 1.43426, 59 points). The half of lower index is now entered by
+    a Newton solve at a trial lam beside the branch point. Measured at 25 nodes per edge: the
+    branch reaches 2.0 in 96 points, stable (index 0) on both sides of the branch point, U
+    3.1026 there and falling smoothly to 0.036 at 2.0."""
+    scene = der.load_scene(SCENES / "square-inplane.toml", ["mesh.nodes_per_edge=25"])
+    ring = build_ring(scene)
+    from der.solvers.paths import trace_parameter_path
+
+    main, br = trace_parameter_path(scene, ring, RodModel(ring), "curvature.out_of_plane", 0.0,
+                                    2.0, ds_min=1e-6, max_points=600,
+                                    check_resolution=False)[:2]
+    assert main.completed, main.message
+    assert br.completed, f"{br.status}: {br.message}"
+    i = next(i for i, p in enumerate(br.points) if p.turning)
+    bp, nxt = br.points[i], br.points[i + 1]
+    assert bp.lam == pytest.approx(1.434, abs=0.003)
+    # the point entered: on the other branch beside it, the energy continuous (dU/dlam ~ -25)
+    assert 0 < nxt.lam - bp.lam < 0.03 and abs(nxt.energy - bp.energy) < 30 * (nxt.lam - bp.lam)
+    assert all(p.index == 0 for p in br.points[i + 1:])
+    assert all(b.lam > a.lam for a, b in zip(br.points[i + 1:], br.points[i + 2:]))
+    assert br.points[-1].lam == 2.0 and br.points[-1].energy < 0.1
+
+
+def test_branch_runs_through_a_branch_point_that_it_reaches_with_t_lam_to_zero():
+    """pentagon-I: the followed branch runs into a point near 0.2405 where t_lam -> 0 and the
+    two lowest eigenvalues go to zero together (~t_lam^2 and faster: the branch reaches a
+    double branch point of a symmetric path, bifurcating from it). The corrector fails beside
+    it, and halving the step only brought the next point nearer: the branch ended
+    'step_too_small' at 0.240493 (75 points). A step that fails down to ds_min is now retried
+    as first-order steps of growing length, which land beyond the point. Measured at 25 nodes
+    per edge to 0.5: through 0.2405 (a turn, labelled fold) the branch runs on into its own
+    mirror image (fold 0.431469 at U 6.1949 again) and back to its branch point on the main
+    path: 'returned', 186 points."""
+    scene = der.load_scene(SCENES / "pentagon-I.toml", ["mesh.nodes_per_edge=25"])
+    ring = build_ring(scene)
+    from der.solvers.paths import trace_parameter_path
+
+    main, br = trace_parameter_path(scene, ring, RodModel(ring), "curvature.out_of_plane", 0.0,
+                                    0.5, ds_min=1e-6, max_points=600,
+                                    check_resolution=False)[:2]
+    assert main.completed, main.message
+    assert br.status == "returned", f"{br.status}: {br.message}"
+    assert min(p.lam for p in br.points) < 0.19          # back at the start, past 0.2405
+    turns = [p for p in br.points if p.event == "fold"]
+    assert any(abs(p.lam - 0.2405) < 0.002 for p in turns)
+    # the energy is continuous along the branch: no step jumps between branches
+    lam = np.array([p.lam for p in br.points])
+    U = np.array([p.energy for p in br.points])
+    assert np.all(np.abs(np.diff(U)) < 40 * np.abs(np.diff(lam)) + 0.05)
+
+
 # ------------------------------------------------------------------ (e) paths that stop
 
 def test_failed_corrector_stops_with_status_and_keeps_the_start(build):

@@ -34,11 +34,20 @@ def other_tangent(cont, bp, sense):
 
 
 def leave_turn(cont, bp, sense, ds):
-    """The tangent to leave the turning branch point ``bp`` along: the half of the other
-    branch through it with the lower index (one eigenvalue crosses zero there, so one half is
-    one index lower: the stable one where there is one, which a ring loaded slowly follows),
+    """How to leave the turning branch point ``bp``: along the half of the other branch
+    through it with the lower index (one eigenvalue crosses zero there, so one half is one
+    index lower: the stable one where there is one, which a ring loaded slowly follows),
     measured at a trial step ``ds`` each way; on a tie (or without stability) the half with
-    ``sign(t_lam) = sense``."""
+    ``sign(t_lam) = sense``. Returns (tangent, start) or None: ``start`` None, leave ``bp``
+    along ``tangent``; else ``start`` is an equilibrium on that half, a trial's, to go on from.
+
+    The other branch's tangent (:func:`other_tangent`) is rough where ``bp`` is located only
+    roughly (the corrector fails beside a branch point, so regula falsi stops short of it: on
+    square-inplane at 1.434 the located point has ``t_lam = -0.004`` and lies ~0.02 off the
+    other branch, whose tangent comes out 40 degrees off). A trial whose corrector fails
+    along it is then a Newton solve at the trial's ``lam`` (from ``bp`` moved along the
+    tangent, or from ``bp`` itself), and the half chosen by such a trial is entered at the
+    trial's equilibrium, with its own tangent."""
     from der.solvers.continuation import events
 
     t = other_tangent(cont, bp, 1.0)
@@ -47,12 +56,42 @@ def leave_turn(cont, bp, sense, ds):
     best = None
     for sgn in (1.0, -1.0):
         ts = (sgn * t[0], sgn * t[1])
-        pt = events.sub(cont, bp, ts[0], ts[1], ds) if cont.stability_fn is not None else None
+        pt, start = None, None
+        if cont.stability_fn is not None:
+            pt = events.sub(cont, bp, ts[0], ts[1], ds)
+            if pt is None:
+                pt = start = _trial_at_fixed_lam(cont, bp, ts, ds)
         idx = pt.index if pt is not None and pt.index is not None else math.inf
         key = (idx, 0 if ts[1] * sense > 0 else 1)
+
         if best is None or key < best[0]:
-            best = (key, ts)
-    return best[1]
+            best = (key, ts, start)
+    return best[1], best[2]
+
+
+def _trial_at_fixed_lam(cont, bp, t, ds):
+    """The equilibrium that Newton reaches at ``lam = bp.lam + ds t_lam`` from ``bp`` moved by
+    ``ds tq`` (``t`` = (tq, t_lam) a rough tangent of a branch through ``bp``), or from ``bp``
+    itself, as a path point with its stability and its tangent (oriented away from ``bp``),
+    or None: no convergence, or a point whose tangent runs along ``bp``'s own (the arriving
+    branch, not the other)."""
+    res = None
+    for f in (1.0, 0.5, 0.25, 0.125):  # nearer the branch point the trial's Newton does better
+        lam1 = bp.lam + f * ds * t[1]
+        for d in (f * ds, 0.0):
+            res = cont.correct(bp.state.retracted(d * t[0]), lam1, t[0], t[1], fixed_lam=lam1)
+            if res is not None:
+                break
+        if res is not None:
+            break
+    if res is None:
+        return None
+    sgn = 1.0 if t[1] > 0 else -1.0
+    tq, tl = cont.tangent(res[0], res[1], (np.zeros_like(t[0]), sgn))
+    arriving = cont.w * tq @ bp.tangent + tl * bp.t_lam
+    if abs(arriving) > 0.9:
+        return None
+    return cont.point(res[0], res[1], tq, tl, res[2], bp.branch)
 
 
 def state_distance(a, b, w):

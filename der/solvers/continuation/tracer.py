@@ -279,6 +279,8 @@ class Continuation:
             walk.curv = None  # no curvature known when leaving a turning branch point
         prev, walk.base = (walk.base if leaving else walk.pts[-1]), None
         found = self._predict_correct(walk, prev, steps, leaving)
+        if found is None and not leaving:
+            found = self._jump(walk, prev, steps)
         if found is None:
             walk.status = "step_too_small"
             walk.message = (f"corrector failed at {self.p.param} = {prev.lam:.6g} with ds < "
@@ -313,9 +315,19 @@ class Continuation:
         """After a turning branch point among the step's events ``ev``: set the walk to leave it
         along the other branch through it; False when there is none to leave along."""
         turn = next((e for e in ev if e.turning), None)
-        t2 = branching.leave_turn(self, turn, nt[1], walk.ds) if turn is not None else None
-        if t2 is None:
+        got = branching.leave_turn(self, turn, nt[1], walk.ds) if turn is not None else None
+        if got is None:
             return False
+        t2, start = got
+        if start is not None:
+            # entered at an equilibrium of the other branch beside the branch point: go on from
+            # there along its own tangent
+            walk.pts.append(start)
+            walk.tq, walk.tl, walk.curv = start.tangent, start.t_lam, None
+            if progress is not None:
+                progress(turn)
+                progress(start)
+            return True
         # the next step leaves the branch point along the other branch; the events of that step
         # are measured from a copy carrying its tangent (the branch point's own index is
         # marginal, one eigenvalue being zero there)
@@ -366,6 +378,24 @@ class Continuation:
                     if landed is not None:
                         return res, nt, landed
             walk.ds = 0.5 * ds
+        return None
+
+    def _jump(self, walk, prev, steps):
+        """After the step failed down to ``ds_min``: first-order steps of growing length (from
+        ``ds / 100`` to ``ds``), each with the usual checks. The corrector fails beside a
+        singular point the path runs into, e.g. a branch point reached along a branch that
+        bifurcates there (``t_lam`` -> 0 with one eigenvalue ~ ``t_lam^2``: pentagon-I's branch
+        at 0.2405), where halving the step only brings the next point nearer to it; a step
+        that lands beyond it converges. Returns what :meth:`_predict_correct` does, or None."""
+        import dataclasses
+
+        for f in (0.01, 0.03, 0.1, 0.3, 1.0):
+            ds = f * steps.ds
+            walk.ds, walk.curv = ds, None
+            found = self._predict_correct(walk, prev, dataclasses.replace(steps, ds_min=ds),
+                                          False)
+            if found is not None:
+                return found
         return None
 
     def _end_passed(self, walk, lam):
