@@ -78,8 +78,12 @@ def gallery_png(positions, labels, path_png, title=None, joints=(), edge_label=N
     if not n:
         fig.text(0.5, 0.5, "no stable state found", ha="center")
     if title:
-        fig.suptitle(title, fontsize=10)
-    fig.tight_layout(rect=(0, 0, 1, 0.92 if title else 1))
+        import textwrap
+
+        # wrapped to the figure's width (a one-state gallery is one tile wide)
+        fig.suptitle("\n".join(textwrap.wrap(title, max(40, int(16 * 3.2 * cols)))),
+                     fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 0.88 if title and cols == 1 else (0.92 if title else 1)))
     fig.savefig(path_png, dpi=110)
     plt.close(fig)
 
