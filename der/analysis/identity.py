@@ -213,29 +213,27 @@ def _frame(x):
 
 
 def _crossings(x, skip):
-    """Pairs of edges (i, j) whose projections on the frame's plane cross, with the parameter
-    of the crossing on each and their height difference (edge i minus edge j)."""
+    """Pairs of edges (i, j), ``i < j`` in that order, whose projections on the frame's plane
+    cross, with the parameter of the crossing on each and their height difference (edge i
+    minus edge j); edges fewer than ``skip`` apart along the ring (either way) are not
+    compared."""
     N = len(x)
     a, b = x, np.roll(x, -1, axis=0)
-    out = []
-    for i in range(N):
-        j = np.arange(i + skip, N)
-        j = j[(N - j + i) >= skip]  # not neighbours across the wrap
-        if not len(j):
-            continue
-        p, r = a[i, :2], b[i, :2] - a[i, :2]
-        q, s = a[j, :2], b[j, :2] - a[j, :2]
-        den = r[0] * s[:, 1] - r[1] * s[:, 0]
-        ok = np.abs(den) > 1e-14
-        qp = q - p
-        t = np.where(ok, (qp[:, 0] * s[:, 1] - qp[:, 1] * s[:, 0]) / np.where(ok, den, 1), -1)
-        u = np.where(ok, (qp[:, 0] * r[1] - qp[:, 1] * r[0]) / np.where(ok, den, 1), -1)
-        hit = ok & (t >= 0) & (t < 1) & (u >= 0) & (u < 1)
-        for jj, tt, uu in zip(j[hit], t[hit], u[hit]):
-            zi = a[i, 2] + tt * (b[i, 2] - a[i, 2])
-            zj = a[jj, 2] + uu * (b[jj, 2] - a[jj, 2])
-            out.append((i, int(jj), float(zi - zj)))
-    return out
+    i, j = np.nonzero(np.triu(np.ones((N, N), bool), skip))
+    keep = (N - j + i) >= skip  # not neighbours across the wrap
+    i, j = i[keep], j[keep]
+    p, r = a[i, :2], b[i, :2] - a[i, :2]
+    q, s = a[j, :2], b[j, :2] - a[j, :2]
+    den = r[:, 0] * s[:, 1] - r[:, 1] * s[:, 0]
+    ok = np.abs(den) > 1e-14
+    qp = q - p
+    t = np.where(ok, (qp[:, 0] * s[:, 1] - qp[:, 1] * s[:, 0]) / np.where(ok, den, 1), -1)
+    u = np.where(ok, (qp[:, 0] * r[:, 1] - qp[:, 1] * r[:, 0]) / np.where(ok, den, 1), -1)
+    hit = ok & (t >= 0) & (t < 1) & (u >= 0) & (u < 1)
+    i, j, t, u = i[hit], j[hit], t[hit], u[hit]
+    zi = a[i, 2] + t * (b[i, 2] - a[i, 2])
+    zj = a[j, 2] + u * (b[j, 2] - a[j, 2])
+    return [(int(ii), int(jj), float(d)) for ii, jj, d in zip(i, j, zi - zj)]
 
 
 def stacking(ring, x, thickness, frame=None) -> str:

@@ -35,20 +35,21 @@ def frames(x, u_src, t_src, mref_src):
 
 
 def vertex_strains(t, d1, d2, theta, mref):
-    """The discrete strains at each vertex ``i`` (between edges ``i - 1`` and ``i``): material
-    curvatures (N, 2) from the curvature binormal ``kb = 2 t_e x t_f / (1 + t_e . t_f)`` and
-    the two edges' directors, and twist (N,) ``theta_i - theta_{i-1} + mref_i``."""
+    """The discrete strains at each vertex ``i`` (between edges ``i - 1`` and ``i``, the previous
+    entry along the first axis, cyclically): material curvatures (N, 2) from the curvature
+    binormal ``kb = 2 t_e x t_f / (1 + t_e . t_f)`` and the two edges' directors, and twist
+    (N,) ``theta_i - theta_{i-1} + mref_i``. Arrays (N, ..., 3) and (N, ...)."""
     kb = curvature_binormals(t)
-    k1 = 0.5 * np.einsum("ij,ij->i", kb, np.roll(d1, 1, axis=0) + d1)
-    k2 = 0.5 * np.einsum("ij,ij->i", kb, np.roll(d2, 1, axis=0) + d2)
-    return np.column_stack([k1, k2]), theta - np.roll(theta, 1) + mref
+    k1 = 0.5 * np.einsum("...j,...j->...", kb, np.roll(d1, 1, axis=0) + d1)
+    k2 = 0.5 * np.einsum("...j,...j->...", kb, np.roll(d2, 1, axis=0) + d2)
+    return np.stack([k1, k2], axis=-1), theta - np.roll(theta, 1, axis=0) + mref
 
 
 def curvature_binormals(t):
     """The discrete curvature binormal ``kb = 2 t_e x t_f / (1 + t_e . t_f)`` at each vertex
     (edges ``e = i - 1`` and ``f = i``), |kb| = 2 tan(turning angle / 2)."""
     te = np.roll(t, 1, axis=0)
-    return 2.0 * np.cross(te, t) / (1.0 + np.einsum("ij,ij->i", te, t))[:, None]
+    return 2.0 * np.cross(te, t) / (1.0 + np.einsum("...j,...j->...", te, t))[..., None]
 
 
 def energy(q, u_src, t_src, mref_src, lbar, kbar, mbar, S, ea):

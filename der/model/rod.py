@@ -284,13 +284,22 @@ class RodModel:
         kappa, twist = vertex_strains(t, d1, d2, s.theta, s.mref)
         return Strains(kappa, twist, le / self.lbar - 1.0, curvature_binormals(t), d1, d2, le)
 
-    def moments(self, s):
+    def moments(self, s, vertices=None):
         """(N, 3) the moments ``S r`` conjugate to each vertex's strains away from rest, ``r =
         (kappa_1 - kbar_1, kappa_2 - kbar_2, twist - mbar)``: bending moments and the twisting
-        moment (integrated measures, over G J / L)."""
-        st = self.strains(s)
-        r = np.column_stack([st.kappa - self.kbar, st.twist - self.mbar])
-        return np.einsum("iab,ib->ia", self.S, r)
+        moment (integrated measures, over G J / L); only at ``vertices`` (an index array) if
+        given, (len(vertices), 3)."""
+        from der.kernels.reference import vertex_strains
+
+        v = np.arange(self.n) if vertices is None else np.asarray(vertices)
+        t, _, d1, d2 = K.material_frames(s.x, s.theta, s.u)
+        e = (v - 1) % self.n
+        kappa, twist = vertex_strains(np.stack([t[e], t[v]]), np.stack([d1[e], d1[v]]),
+                                      np.stack([d2[e], d2[v]]),
+                                      np.stack([s.theta[e], s.theta[v]]),
+                                      np.stack([s.mref[e], s.mref[v]]))
+        r = np.column_stack([kappa[1] - self.kbar[v], twist[1] - self.mbar[v]])
+        return np.einsum("iab,ib->ia", self.S[v], r)
 
     # ---------------------------------------------------------------- Hessian
     def contact_blocks(self, s):

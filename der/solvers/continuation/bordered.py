@@ -50,10 +50,18 @@ class BorderedSolver:
         self.kl = self.ku = None
 
     def _csr_rows(self):
-        ridx = np.concatenate([r.idx for r in self.rows]).astype(np.int64)
-        rval = np.concatenate([r.val for r in self.rows]).astype(float)
-        rptr = np.concatenate([[0], np.cumsum([len(r.idx) for r in self.rows])]).astype(np.int64)
-        return ridx, rval, rptr
+        """The rows' dof indices and coefficients in CSR form (made again only when the rows'
+        coefficient arrays are other objects: their fixed parts are shared from call to call)."""
+        key = tuple(id(r.val) for r in self.rows)
+        if getattr(self, "_csr_key", None) != key:
+            ridx = np.concatenate([r.idx for r in self.rows]).astype(np.int64)
+            rval = np.concatenate([r.val for r in self.rows]).astype(float)
+            rptr = np.concatenate([[0], np.cumsum([len(r.idx) for r in self.rows])]).astype(
+                np.int64)
+            # the arrays are kept, so that their ids cannot be reused by others while cached
+            self._csr, self._csr_key = (ridx, rval, rptr), key
+            self._csr_vals = [r.val for r in self.rows]
+        return self._csr
 
     def _band(self, ridx, rptr, contact):
         """The half-bandwidth of K: fixed by the stencils, the rows' places and the pairs."""

@@ -32,16 +32,34 @@ def unit_normals(t):
     return n1, np.cross(t, n1)
 
 
-def _pins():
-    return [ConstraintRow(np.array([a]), np.array([1.0]), 0.0, 0.0, 0) for a in range(3)]
+_PINS = tuple(ConstraintRow(np.array([a]), np.array([1.0]), 0.0, 0.0, 0) for a in range(3))
 
 
-def _direction_rows(state, j, normals, node):
-    """Edge ``j``'s motion along ``normals`` pinned (its direction held)."""
-    jn = (j + 1) % state.n
-    e = state.x[jn] - state.x[j]
-    return [ConstraintRow(np.r_[4 * jn + np.arange(3), 4 * j + np.arange(3)], np.r_[nv, -nv],
-                          -float(nv @ e), 0.0, node) for nv in normals]
+def _direction_template(n, j, normals, node):
+    """The fixed parts (dof indices, coefficients) of the rows that hold edge ``j``'s
+    direction: its motion along each of ``normals`` pinned."""
+    jn = (j + 1) % n
+    idx = np.r_[4 * jn + np.arange(3), 4 * j + np.arange(3)]
+    return [(idx, np.r_[nv, -nv], nv, j, jn, node) for nv in normals]
+
+
+def _direction_rows(state, template):
+    """The rows of a :func:`_direction_template` at ``state`` (their residuals ``-nv . e``)."""
+    x = state.x
+    return [ConstraintRow(idx, val, -float(nv @ (x[jn] - x[j])), 0.0, node)
+            for idx, val, nv, j, jn, node in template]
+
+
+def _memo(obj, n, make):
+    """``make()`` once per (frozen) ``obj`` and node count ``n``."""
+    memo = obj.__dict__.setdefault("_rows_memo", {})
+    if n not in memo:
+        memo[n] = make()
+    return memo[n]
+
+
+_ONE = np.array([1.0])
+_TWIST_PIN = ConstraintRow(np.array([3]), _ONE, 0.0, 0.0, 0)
 
 
 @dataclass(frozen=True)
@@ -60,8 +78,10 @@ class Gauge:
         return np.cross(*self.normals)
 
     def rows(self, state):
-        return (_pins() + _direction_rows(state, 0, self.normals, 0)
-                + [ConstraintRow(np.array([3]), np.array([1.0]), 0.0, 0.0, 0)])
+        return [*_PINS, *_direction_rows(state, self._template(state.n)), _TWIST_PIN]
+
+    def _template(self, n):
+        return _memo(self, n, lambda: _direction_template(n, 0, self.normals, 0))
 
 
 @dataclass(frozen=True)
@@ -88,14 +108,19 @@ class Loads:
     def rows(self, state, theta, clam):
         """The rows at the bending angle ``theta`` (``clam`` = d theta / d lam: -1 when ``lam``
         is Theta, 0 when Theta is held)."""
-        rows = _pins()
-        for k, j in enumerate(self.edges):
-            rows += _direction_rows(state, j, self.normals[k], j)
+        rows = list(_PINS)
+        for k, (template, twist) in enumerate(self._templates(state.n)):
+            rows += _direction_rows(state, template)
             # the paper's sense (MODEL.md 3, the BVP's end quaternion): the section turns by
             # -Theta about the edge's tangent in the ring's traversal direction
-            rows.append(ConstraintRow(np.array([4 * j + 3]), np.array([1.0]),
-                                      self.theta0[k] - theta - state.theta[j], clam, j))
+            j = self.edges[k]
+            rows.append(ConstraintRow(twist, _ONE, self.theta0[k] - theta - state.theta[j],
+                                      clam, j))
         return rows
+
+    def _templates(self, n):
+        return _memo(self, n, lambda: [(_direction_template(n, j, self.normals[k], j),
+                                        np.array([4 * j + 3])) for k, j in enumerate(self.edges)])
 
 
 class Problem:

@@ -214,8 +214,9 @@ class Continuation:
         n = model.n
         # theta_j = theta0_j - Theta, so each load's moment dU/dTheta is -dU/dtheta_j
         react = -np.mean([g[4 * j + 3] for j in edges])
-        twist = model.moments(state)[:, 2]
-        return float(react), float(np.mean([twist[(j + 1) % n] - twist[j] for j in edges]))
+        v = np.array([[(j + 1) % n, j] for j in edges]).ravel()
+        twist = model.moments(state, v)[:, 2].reshape(-1, 2)
+        return float(react), float(np.mean(twist[:, 0] - twist[:, 1]))
 
     # ------------------------------------------------------------------ the path
     def run(self, state, lam0, stop, steps=StepControl(), *, max_points=2000, direction=1.0,
