@@ -209,7 +209,11 @@ class Continuation:
         """Reaction moment per load (M L / G J): the generalised force on the loaded edges' twist
         (the multiplier of the Theta rows), and the jump of the internal twisting moment."""
         model = self.p.model_at(lam)
-        _, g = model.energy_grad(state)
+        last = self._last_factored  # the corrector's converged state: its gradient is there
+        if last is not None and last[0] is state and last[1] == lam:
+            g = last[2][1]
+        else:
+            g = model.energy_grad(state)[1]
         edges = self.p.loads.edges
         n = model.n
         # theta_j = theta0_j - Theta, so each load's moment dU/dTheta is -dU/dtheta_j
