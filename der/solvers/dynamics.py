@@ -76,6 +76,9 @@ class DynamicsResult:
     min_distance: float | None = None
     min_distance_t: float | None = None
     first_contact_t: float | None = None
+    # the at-rest test's Newton solves (see _Rest) and their iterations
+    rest_polishes: int = 0
+    rest_polish_iterations: int = 0
 
     def track_contact(self, model, state, t):
         """Record the contact distances of the state reached at time ``t`` (s)."""
@@ -86,6 +89,54 @@ class DynamicsResult:
             self.min_distance, self.min_distance_t = dmin, t
         if self.first_contact_t is None and dmin < model.contact.d + model.contact.dhat:
             self.first_contact_t = t
+
+
+REST_TOL = 1e-8     # gradient tolerance of the at-rest test's Newton solve
+REST_RETRY = 10     # steps between two Newton solves of the at-rest test
+
+
+@dataclass
+class _Rest:
+    """The at-rest test: the energy the ring has still to dissipate, the kinetic energy of its
+    resolved motion plus its elastic energy above the equilibrium it settles in, below
+    ``ke_tol``.
+
+    The equilibrium is found by Newton (:func:`der.solvers.newton.relax`) from the step's
+    resolved state (:meth:`Integrator.resolved_state`) once the resolved kinetic energy is below
+    ``ke_tol``; its energy ``target`` then serves every later step (one energy evaluation each).
+    A state below ``target`` (the ring left a saddle, or Newton's answer was not the basin's) or
+    a Newton solve that fails asks for a new solve, at most every ``REST_RETRY`` steps.
+    ``polishes`` and ``iterations`` count the Newton solves and their iterations.
+    """
+
+    model: object
+    ke_tol: float
+    target: float | None = None
+    left: float = math.inf      # the energy left at the last test, G J / L
+    next_try: int = 0
+    polishes: int = 0
+    iterations: int = 0
+
+    def at_rest(self, it) -> bool:
+        from der.solvers.newton import relax
+
+        km = it.resolved_kinetic
+        if km >= self.ke_tol:
+            return False
+        s = it.resolved_state()
+        U = self.model.energy(s)
+        if self.target is None or U < self.target - self.ke_tol:
+            if it.steps < self.next_try:
+                return False
+            self.next_try = it.steps + REST_RETRY
+            r = relax(self.model, s, tol=REST_TOL, max_iter=50, homotopy=())
+            self.polishes += 1
+            self.iterations += r.iterations
+            self.target = r.energy if r.converged else None
+            if self.target is None:
+                return False
+        self.left = km + abs(U - self.target)
+        return self.left < self.ke_tol
 
 
 @dataclass
@@ -103,6 +154,10 @@ class _Run:
     res: DynamicsResult
     k: int = 0           # the next frame
     k_peak: float = 0.0  # the largest kinetic energy so far
+    rest: _Rest = None
+
+    def __post_init__(self):
+        self.rest = _Rest(self.res.integrator.model, self.spec.ke_tol)
 
     def frame(self, it):
         if self.frame_callback:
@@ -145,10 +200,12 @@ class _Run:
             res.status = "end_time"
             res.message = f"reached end_time {spec.end_time:.4g} s"
             return True
-        if it.kinetic < spec.ke_tol and self.k_peak > 100 * spec.ke_tol:
+        if self.k_peak > 100 * spec.ke_tol and self.rest.at_rest(it):
             res.status = "rest"
-            res.message = (f"at rest: kinetic energy {it.kinetic:.2e} G J/L < ke_tol "
-                           f"{spec.ke_tol:.1e} at t = {it.t * self.T:.4g} s")
+            res.message = (f"at rest at t = {it.t * self.T:.4g} s: energy left to dissipate "
+                           f"{self.rest.left:.2e} G J/L < ke_tol {spec.ke_tol:.1e} (kinetic "
+                           f"{it.resolved_kinetic:.1e}; equilibrium U L/GJ = "
+                           f"{self.rest.target:.6f})")
             self.frame(it)
             return True
         return False
@@ -212,6 +269,7 @@ def simulate(model, mass, start, spec, T, frame_callback=None, progress=False,
     finally:
         if bar is not None:
             bar.close()
+    res.rest_polishes, res.rest_polish_iterations = run.rest.polishes, run.rest.iterations
     res.wall_time_s = time.perf_counter() - t0
     return res
 

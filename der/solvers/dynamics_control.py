@@ -56,6 +56,7 @@ class Integrator:
         self.numerical = 0.0     # numerical dissipation so far
         self.initial_total = self.elastic + self.kinetic
         self.vm = None           # mean velocity D / h of the last step
+        self.last = None         # (start state, D) of the last step: its resolved state
         self.am = None           # its rate of change over the last two steps
         self.h_last = None
         self.steps = self.rejected = self.newton_iterations = self.shifted_steps = 0
@@ -74,6 +75,27 @@ class Integrator:
         family, to the Newton tolerance; by construction for backward Euler, whose numerical
         dissipation is inferred as the remainder)."""
         return self.elastic + self.kinetic + self.dissipated - self.initial_total
+
+    @property
+    def resolved_kinetic(self):
+        """Kinetic energy of the last step's mean velocity ``D / h``: the motion the steps
+        resolve. The end-point velocity of the midpoint family also carries the sawtooth of the
+        stiff modes the step does not resolve (axial, element-scale bending: their end points
+        alternate about the midpoint, and the family damps them only ~1e-2 / (w h)^2 per step),
+        which keeps ``kinetic`` at ~1e-7 G J/L long after the ring has stopped moving. For
+        backward Euler (``v = D / h``) this is ``kinetic``."""
+        if self.vm is None:
+            return self.kinetic
+        return self.kinetic_of(self.vm)
+
+    def resolved_state(self):
+        """The state the last step resolves: its midpoint ``q_n + D / 2`` for the midpoint
+        family (where its discrete gradient acts, the centre of the unresolved sawtooth), its
+        end for backward Euler; the current state before the first step."""
+        if self.last is None or self.alpha is None:
+            return self.state
+        s0, D = self.last
+        return s0.moved(0.5 * D)
 
     def _predict(self, h):
         """Extrapolated ``D`` for a step ``h`` from the last two steps' mean velocities
@@ -143,6 +165,7 @@ class Integrator:
         k1 = self.kinetic_of(st.v)
         if self.alpha is None:
             st.numerical = self.elastic + self.kinetic - st.energy - k1 - st.dissipated
+        self.last = (self.state, st.D)
         self.state, self.v = st.state, st.v
         self.elastic, self.kinetic = st.energy, k1
         self.viscous += st.dissipated
