@@ -204,3 +204,55 @@ def test_run_dynamics_interrupted(build, tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         dynamics.compute(scene, progress=False)
     assert list(tmp_path.iterdir()) == []
+
+
+# ----------------------------------------------------------------------------- at rest
+
+
+@pytest.fixture(scope="module")
+def snap12(build):
+    return build("square-I-snap", "mesh.nodes_per_edge=12")
+
+
+def _snap(scene, ring, model, **kw):
+    spec = replace(scene.dynamics, frames=2, **kw)
+    T = dyn.time_scale(ring, scene.material.density)
+    res = dyn.simulate(model, dyn.lumped_mass(ring, scene.section),
+                       dyn.start_state(scene, ring), spec, T)
+    return res, T
+
+
+@pytest.mark.parametrize("scheme, max_steps", [("implicit-midpoint", 1800),
+                                               ("backward-euler", 600)])
+def test_snap_ends_at_rest_not_at_end_time(snap12, scheme, max_steps):
+    """The shipped snap (ke_tol 1e-10, damping 50/s) at 12 nodes per edge, run to 5 s: it ends
+    at rest at ~0.6 s (the energy left to dissipate, resolved kinetic plus elastic above the
+    equilibrium, below ke_tol), so its steps do not grow with end_time (before: the midpoint's
+    end-point kinetic energy, carrying the stiff modes' sawtooth, never fell below ~1e-7 and the
+    run went on to end_time, ~3900 steps), and in the state Newton reaches from the start."""
+    scene, ring, model = snap12
+    res, T = _snap(scene, ring, model, scheme=scheme, end_time=5.0)
+    it = res.integrator
+    assert res.status == "rest", res.message
+    assert res.message.startswith("at rest at t = ")
+    assert 0.1 < it.t * T < 1.0
+    assert it.steps < max_steps
+    pol = relax(model, it.state, tol=1e-8, homotopy=())
+    newton = relax(model, dyn.start_state(scene, ring), tol=1e-8)
+    assert pol.converged and abs(pol.energy - newton.energy) < 1e-6 * newton.energy
+    # at rest: what the steps resolve is within ke_tol of the equilibrium
+    left = it.resolved_kinetic + abs(model.energy(it.resolved_state()) - pol.energy)
+    assert left < scene.dynamics.ke_tol
+    assert abs(it.drift) < 1e-8 * it.initial_total
+    if scheme == "implicit-midpoint":   # the sawtooth the rest test looks through
+        assert it.kinetic > 100 * it.resolved_kinetic
+
+
+def test_rest_needs_the_elastic_energy_too(snap12):
+    """Backward Euler's heavy numerical damping brings the kinetic energy below ke_tol while the
+    ring still creeps towards its equilibrium: the run goes on until the elastic energy above
+    the equilibrium is below ke_tol too."""
+    scene, ring, model = snap12
+    res, T = _snap(scene, ring, model, scheme="backward-euler", end_time=5.0)
+    t_k = next(t for t, U, K, *_ in res.history[1:] if K < scene.dynamics.ke_tol)
+    assert res.integrator.t > 1.2 * t_k
