@@ -6,8 +6,12 @@ square in each time integrator.
 Relaxation: both routes from the same perturbed flat ring (seed 0, 1e-3 L), tol 1e-8; prints
 wall time, iterations (dynamic: time steps + Newton polish) and energies. Snap: the scene
 scenes/square-I-snap.toml ([dynamics] as shipped, damping 50/s) integrated to --end-time with
-each scheme; prints steps, rejected steps, Newton iterations, wall time, simulated seconds per
-wall second, viscous and numerical dissipation, drift and the final energy. One run each.
+each scheme; prints how the run ended (``rest``: the energy left to dissipate fell below
+``ke_tol``, see :func:`der.solvers.dynamics.simulate`) and the simulated time it ended at, steps,
+rejected steps, Newton iterations (time steps + the at-rest test's Newton solves), wall time,
+simulated seconds per wall second, viscous and numerical dissipation, drift, the final energy
+and the polished one (Newton from the final state). The run ends at rest, so a longer
+--end-time costs nothing more. One run each.
 """
 from __future__ import annotations
 
@@ -56,15 +60,19 @@ def main():
     T = dyn.time_scale(ring, scene.material.density)
     mass = dyn.lumped_mass(ring, scene.section)
     print(f"\nsnap to t = {args.end_time} s, damping {scene.dynamics.damping}/s, T = {T:.4g} s")
-    print(f"{'scheme':>18} {'steps':>6} {'rej':>4} {'newton':>7} {'wall s':>7} {'sim/wall':>8} "
-          f"{'viscous':>8} {'numer.':>8} {'drift':>9} {'U L/GJ':>10}")
+    print(f"{'scheme':>18} {'status':>8} {'t_end s':>7} {'steps':>6} {'rej':>4} {'newton':>9} "
+          f"{'wall s':>7} {'sim/wall':>8} {'viscous':>8} {'numer.':>8} {'drift':>9} "
+          f"{'U L/GJ':>10} {'polished':>10}")
     for scheme in ("implicit-midpoint", "backward-euler"):
         spec = replace(scene.dynamics, scheme=scheme, end_time=args.end_time, frames=2)
         res = dyn.simulate(model, mass, dyn.start_state(scene, ring), spec, T)
         it = res.integrator
-        print(f"{scheme:>18} {it.steps:6d} {it.rejected:4d} {it.newton_iterations:7d} "
-              f"{res.wall_time_s:7.1f} {it.t * T / res.wall_time_s:8.4f} {it.viscous:8.4f} "
-              f"{it.numerical:8.4f} {it.drift:9.1e} {it.elastic:10.6f}")
+        pol = relax(model, it.state, tol=1e-8, homotopy=())
+        newton = f"{it.newton_iterations}+{res.rest_polish_iterations}"
+        print(f"{scheme:>18} {res.status:>8} {it.t * T:7.4f} {it.steps:6d} {it.rejected:4d} "
+              f"{newton:>9} {res.wall_time_s:7.1f} {it.t * T / res.wall_time_s:8.4f} "
+              f"{it.viscous:8.4f} {it.numerical:8.4f} {it.drift:9.1e} {it.elastic:10.6f} "
+              f"{pol.energy:10.6f}")
 
 
 if __name__ == "__main__":

@@ -256,3 +256,17 @@ def test_rest_needs_the_elastic_energy_too(snap12):
     res, T = _snap(scene, ring, model, scheme="backward-euler", end_time=5.0)
     t_k = next(t for t, U, K, *_ in res.history[1:] if K < scene.dynamics.ke_tol)
     assert res.integrator.t > 1.2 * t_k
+
+
+@pytest.mark.slow
+def test_shipped_snap_comes_to_rest(build):
+    """scenes/square-I-snap.toml as shipped (50 nodes per edge, to 0.8 s): at rest at ~0.6 s, in
+    the alternating state (polished U L/GJ = 5.286877), the books closed."""
+    scene, ring, model = build("square-I-snap")
+    res, T = _snap(scene, ring, model)
+    it = res.integrator
+    assert res.status == "rest", res.message
+    assert 0.3 < it.t * T < 0.75
+    pol = relax(model, it.state, tol=1e-8, homotopy=())
+    assert pol.energy == pytest.approx(5.286877, abs=1e-6)
+    assert abs(it.drift) < 1e-8 * it.initial_total

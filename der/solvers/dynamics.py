@@ -239,11 +239,14 @@ def simulate(model, mass, start, spec, T, frame_callback=None, progress=False,
 
     ``frame_callback(integrator)`` is called at ``spec.frames`` evenly spaced times over
     ``[0, end_time]`` (and once more at the stop time if the ring comes to rest earlier).
-    Stops at ``end_time``, when the kinetic energy falls below ``ke_tol`` (once the ring has
-    moved), after ``max_steps``, or if the step falls below ``dt_min``, or when
-    ``time_budget_s`` seconds of wall-clock time are spent (status ``"time_budget"``; default
-    ``spec.time_budget_s``). KeyboardInterrupt ends the run with status ``"interrupted"``
-    (frames written so far stay valid).
+    Stops at ``end_time``; at rest (status ``"rest"``, once the ring has moved), when the
+    energy it has still to dissipate is below ``ke_tol``: the kinetic energy of the resolved
+    motion (:attr:`Integrator.resolved_kinetic`) plus the elastic energy above the equilibrium
+    Newton reaches from the step's resolved state (:class:`_Rest`), so that the run's cost
+    follows the dynamics, not ``end_time``; after ``max_steps``, or if the step falls below
+    ``dt_min``, or when ``time_budget_s`` seconds of wall-clock time are spent (status
+    ``"time_budget"``; default ``spec.time_budget_s``). KeyboardInterrupt ends the run with
+    status ``"interrupted"`` (frames written so far stay valid).
     """
     from threadpoolctl import threadpool_limits
 

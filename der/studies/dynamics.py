@@ -156,6 +156,7 @@ def write(traj, out) -> dict:
         "dynamics_damping_per_s": spec.damping, "dynamics_steps": it.steps,
         "dynamics_rejected_steps": it.rejected,
         "dynamics_newton_iterations": it.newton_iterations,
+        "dynamics_rest_newton_iterations": res.rest_polish_iterations,
         "dynamics_shifted_steps": it.shifted_steps, "dynamics_wall_time_s": res.wall_time_s,
         "dynamics_end_time_s": sim_s, "dynamics_frames": res.frames,
         "dynamics_simulated_s_per_wall_s": sim_s / res.wall_time_s if res.wall_time_s else None,
@@ -190,6 +191,8 @@ def _increasing(frames):
 def line(traj) -> str:
     it = traj.result.integrator
     pol = "" if traj.polished is None else f" (Newton from there: {traj.polished.energy:.6f})"
+    rate = f" ({traj.end_time_s / traj.wall_time_s:.3g} simulated s per wall s)" \
+        if traj.wall_time_s else ""
     return (f"{traj.scene.name}: dynamics {traj.status} at t = {traj.end_time_s:.4g} s, "
             f"{it.steps} steps ({it.rejected} rejected), {traj.result.frames} frames, "
-            f"U L/GJ = {it.elastic:.6f}{pol}, {traj.wall_time_s:.1f} s")
+            f"U L/GJ = {it.elastic:.6f}{pol}, {traj.wall_time_s:.1f} s{rate}")
