@@ -263,7 +263,7 @@ SCHEMA = {
         "deflation_power": (POS, 2.0),
         "deflation_shift": (NONNEG, 1.0),
         "deflation_starts": (number(integer=True, ge=0), 8),
-        "deflation_amplitudes": (number_list(POS), [0.05, 0.2, 0.4]),
+        "deflation_amplitudes": (number_list(POS), [0.05, 0.2]),
         "bvp": (boolean, True),
     },
     "output": {"vtk": (boolean, True), "strip": (boolean, True), "render": (boolean, False),
