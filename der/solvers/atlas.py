@@ -168,23 +168,75 @@ def search_bending(atlas: Atlas, done: set, stop_at):
     rep.planned = len(jobs)
     rep.note = (f"from the first state of each of {len(reps)} configurations, every pair of "
                 "load sites up to the symmetries that map that state onto itself")
-    for st, pair, d in jobs:
-        key = (st.id, pair, d)
-        if key in done:
-            continue
-        if time.perf_counter() > stop_at or atlas.left() <= 0:
-            return "budget"
-        done.add(key)
-        rep.runs += 1
-        path = bend_from(atlas, st, pair, d)
-        if path is None:
-            rep.failed += 1
-            continue
-        if not path.completed:
-            rep.failed += 1
-        if release_path(atlas, st, pair, d, path) == "budget":
-            return "budget"
+    todo = [(st, pair, d) for st, pair, d in jobs if (st.id, pair, d) not in done]
+    paths = bending_paths(atlas, todo)
+    try:
+        for (st, pair, d), path in paths:
+            if time.perf_counter() > stop_at or atlas.left() <= 0:
+                return "budget"
+            done.add((st.id, pair, d))
+            rep.runs += 1
+            if path is None or not path.completed:
+                rep.failed += 1
+            if path is not None and release_path(atlas, st, pair, d, path) == "budget":
+                return "budget"
+    finally:
+        paths.close()
     return "done"
+
+
+_FORKED = None  # (atlas, jobs) that forked bending workers read (they inherit the parent's)
+
+
+def bending_paths(atlas: Atlas, jobs):
+    """The bending path of each job (state, load sites, direction), in order: on a process per
+    core where the platform forks (Linux: the workers inherit the atlas as it is, and a path
+    depends only on its job, so the paths are those of a run in one process), else one after
+    the other. The releases stay with the caller, in job order, so the atlas is the same."""
+    import os
+    import sys
+
+    for st, _, _ in jobs:
+        atlas.to_coarse(st)  # before any fork: the workers read it
+    workers = min(len(jobs), os.cpu_count() or 1)
+    if workers < 2 or not sys.platform.startswith("linux"):
+        for job in jobs:
+            yield job, bend_from(atlas, *job)
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    global _FORKED
+    _FORKED = (atlas, jobs)
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork"),
+                             initializer=_bending_worker) as pool:
+        futures = [pool.submit(_bending_job, k) for k in range(len(jobs))]
+        try:
+            for job, fut in zip(jobs, futures):
+                try:
+                    path = fut.result()
+                except BrokenProcessPool:  # a worker died (killed, out of memory): here then
+                    path = bend_from(atlas, *job)
+                yield job, path
+        finally:
+            for fut in futures:
+                fut.cancel()
+            _FORKED = None
+
+
+def _bending_worker():
+    import signal
+
+    from threadpoolctl import threadpool_limits
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    _bending_worker.limit = threadpool_limits(1)  # a process per core: one BLAS thread each
+
+
+def _bending_job(k):
+    atlas, jobs = _FORKED
+    return bend_from(atlas, *jobs[k])
 
 
 # ---------------------------------------------------------------------- deflation
