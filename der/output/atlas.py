@@ -139,51 +139,80 @@ def _top_view(x):
     return np.vstack([p, p[:1]])
 
 
+LABELLED_ARROWS = 12  # up to this many arrows carry their labels; more are coloured by barrier
+
+
 def transitions_png(positions, labels, energies, edges, path_png, title=None, edge_label=None,
-                    sides=0):
+                    sides=0, barriers=None):
     """The transition graph. ``edges``: (start, landing, label) per arrow (one per pair of
-    states: the caller picks the label, e.g. the lowest barrier)."""
+    states: the caller picks the label, e.g. the lowest barrier). With more than
+    ``LABELLED_ARROWS`` arrows the labels would cover each other: the arrows are then coloured
+    by ``barriers`` (one per edge, with a colour bar) and the labels left to transitions.csv."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
-    from matplotlib.patches import FancyArrowPatch
 
     n = len(positions)
     order = np.argsort(energies) if n else []
     ang = {int(k): math.pi / 2 - 2 * math.pi * i / max(n, 1) for i, k in enumerate(order)}
-    R = 1.0
-    xy = {k: (R * math.cos(a), R * math.sin(a)) for k, a in ang.items()}
-    fig = plt.figure(figsize=(9, 9))
-    th = 0.11
-    for k, (x0, y0) in xy.items():
-        sub = fig.add_axes([0.5 + x0 / 3.2 - th, (0.5 + y0 / 3.2 - th) * (0.94 if title else 1),
-                            2 * th, 2 * th])
+    xy = {k: (math.cos(a), math.sin(a)) for k, a in ang.items()}
+    size = max(9.0, 0.9 * n)
+    fig = plt.figure(figsize=(size, size))
+    th = min(0.11, 0.8 / max(n, 1))  # thumbnails' half size (figure fraction): apart
+    top = 0.94 if title else 1
+    ax = fig.add_axes([0, 0, 1, top])  # the arrows, drawn over the thumbnails
+    ax.set_xlim(-1.6, 1.6), ax.set_ylim(-1.6, 1.6), ax.set_aspect("equal"), ax.axis("off")
+    ax.patch.set_alpha(0.0)
+    ax.set_zorder(10)
+    ax.apply_aspect()
+    to_fig = fig.transFigure.inverted()
+    for k, pk in xy.items():
+        fx, fy = to_fig.transform(ax.transData.transform(pk))
+        sub = fig.add_axes([fx - th, fy - th, 2 * th, 2 * th])
         p = _top_view(positions[k])
         lab = np.zeros(len(p) - 1, int) if edge_label is None else edge_label
         for pts, col in _by_side(p[:-1], lab, max(sides, 1)):
             sub.plot(pts[:, 0], pts[:, 1], color=col, lw=1.2)
         sub.set_aspect("equal"), sub.set_xticks([]), sub.set_yticks([])
         sub.set_title(labels[k], fontsize=8)
-    # the arrows on top of the thumbnails (an Axes added later is drawn later)
-    ax = fig.add_axes([0, 0, 1, 0.94 if title else 1])
-    ax.set_xlim(-1.6, 1.6), ax.set_ylim(-1.6, 1.6), ax.set_aspect("equal"), ax.axis("off")
-    ax.patch.set_alpha(0.0)
-    for a, b, text in edges:
-        pa, pb = np.array(xy[a]), np.array(xy[b])
-        if a == b:
-            continue
-        arr = FancyArrowPatch(pa, pb, arrowstyle="-|>", mutation_scale=14, lw=1.0,
-                              color="0.25", connectionstyle="arc3,rad=0.18", shrinkA=70,
-                              shrinkB=70)
-        ax.add_patch(arr)
-        # the middle of the arc (matplotlib's arc3 bends towards rad * (dy, -dx))
-        mid = 0.5 * (pa + pb) + 0.5 * 0.18 * np.array([pb[1] - pa[1], pa[0] - pb[0]])
-        ax.text(mid[0], mid[1], text, fontsize=7, ha="center", va="center",
-                bbox=dict(fc="white", ec="none", alpha=0.8, pad=0.5))
+    # the arrows end at the thumbnails' edges (their half size in points)
+    _arrows(fig, ax, xy, edges, barriers, shrink=0.95 * th * 72 * size)
     if not edges:
         ax.text(0, -1.5, "no transition found", ha="center")
     if title:
         fig.suptitle(title)
     fig.savefig(path_png, dpi=110)
     plt.close(fig)
+
+
+def _arrows(fig, ax, xy, edges, barriers, shrink):
+    from matplotlib.patches import FancyArrowPatch
+
+    coloured = len(edges) > LABELLED_ARROWS and barriers is not None
+    if coloured:
+        import matplotlib.pyplot as plt
+        from matplotlib.colors import Normalize
+
+        norm = Normalize(min(barriers), max(barriers))
+        cmap = plt.get_cmap("viridis")
+    for e, (a, b, text) in enumerate(edges):
+        if a == b:
+            continue
+        pa, pb = np.array(xy[a]), np.array(xy[b])
+        col = cmap(norm(barriers[e])) if coloured else "0.25"
+        ax.add_patch(FancyArrowPatch(pa, pb, arrowstyle="-|>", mutation_scale=14, lw=1.0,
+                                     color=col, connectionstyle="arc3,rad=0.18",
+                                     shrinkA=shrink, shrinkB=shrink))
+        if not coloured:
+            # the middle of the arc (matplotlib's arc3 bends towards rad * (dy, -dx))
+            mid = 0.5 * (pa + pb) + 0.5 * 0.18 * np.array([pb[1] - pa[1], pa[0] - pb[0]])
+            ax.text(mid[0], mid[1], text, fontsize=7, ha="center", va="center",
+                    bbox=dict(fc="white", ec="none", alpha=0.8, pad=0.5))
+    if coloured:
+        from matplotlib.cm import ScalarMappable
+
+        # in an Axes of its own: taking room from ``ax`` would move the arrows off the tiles
+        cb = fig.colorbar(ScalarMappable(norm=norm, cmap=cmap),
+                          cax=fig.add_axes([0.25, 0.06, 0.5, 0.015]), orientation="horizontal")
+        cb.set_label("lowest barrier ΔU L/GJ of the arrow's transitions (loads: transitions.csv)")

@@ -273,10 +273,16 @@ def _pictures(res, out, files):
         gallery_png(pos, labels, out.path / "states.png", title=title, joints=res.ring.joints,
                     edge_label=res.ring.edge_label, sides=res.ring.sides)
     short = [f"{a.id}: {a.energy:.3f} (c{a.configuration})" for a in res.states]
-    transitions_png(pos, short, [a.energy for a in res.states], res.graph_edges(),
+    edges = res.graph_edges()
+    lowest = {}
+    for t in res.transitions:
+        k = (t.start, t.landing)
+        lowest[k] = min(lowest.get(k, math.inf), t.barrier)
+    transitions_png(pos, short, [a.energy for a in res.states], edges,
                     out.path / "transitions.png", title=f"{scene.name}: transitions (arrow: "
                     "load sites, direction of Theta, barrier ΔU L/GJ)",
-                    edge_label=res.ring.edge_label, sides=res.ring.sides)
+                    edge_label=res.ring.edge_label, sides=res.ring.sides,
+                    barriers=[lowest[(a, b)] for a, b, _ in edges])
 
 
 def line(res) -> str:
