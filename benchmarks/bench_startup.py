@@ -139,9 +139,11 @@ def main(argv=None):
           f"of that run's {t_imp:.3f} s (importtime itself adds overhead)")
     # stage split in a fresh process: import der.cli, then der.cli.main; the studies' own
     # wall_time_s comes from summary.json (best of the same number of runs)
-    drv = ("import time, json, sys; t0 = time.perf_counter(); import der.cli; "
-           "t1 = time.perf_counter(); der.cli.main(sys.argv[1:]); t2 = time.perf_counter(); "
-           "print(json.dumps([t1 - t0, t2 - t1]), file=sys.stderr)")
+    # (and the end as the console script ends: flushed, then os._exit)
+    drv = ("import time, json, sys, os; t0 = time.perf_counter(); import der.cli; "
+           "t1 = time.perf_counter(); rc = der.cli.main(sys.argv[1:]); t2 = time.perf_counter(); "
+           "print(json.dumps([t1 - t0, t2 - t1]), file=sys.stderr); sys.stdout.flush(); "
+           "sys.stderr.flush(); os._exit(rc)")
     best_split = None
     for _ in range(args.importtime):
         t, err = timed([PY, "-c", drv, "-q", "run", SCENE, "--out", out])
@@ -160,7 +162,9 @@ def main(argv=None):
     # where the studies' time goes, from one cProfile of the same command
     import pstats
     prof = os.path.join(tmp, "run.prof")
-    timed([PY, "-m", "cProfile", "-o", prof, "-m", "der", "-q", "run", SCENE, "--out", out])
+    # der.cli.main, not the console script: that ends with os._exit, before cProfile writes
+    timed([PY, "-c", f"import cProfile, der.cli; cProfile.run(\"der.cli.main(['-q', 'run', "
+           f"{SCENE!r}, '--out', {out!r}])\", {prof!r})"])
     ps = pstats.Stats(prof)
     total = max(v[3] for v in ps.stats.values())
 
