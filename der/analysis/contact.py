@@ -46,10 +46,15 @@ DENSE_MAX = 512  # up to this many edges the midpoints' distances are all compar
 
 def _dense_candidates(mid, r, skip):
     """The pairs of :func:`candidate_blocks` for a small ring: every midpoint distance (n^2,
-    at most 2 MB here), cheaper than importing and building a KD-tree."""
+    at most 2 MB here) from the Gram matrix, cheaper than importing and querying a KD-tree (the
+    radius's relative margin of 1e-12 covers the Gram form's round-off)."""
     n = len(mid)
-    d2 = np.einsum("ijk,ijk->ij", mid[:, None] - mid[None], mid[:, None] - mid[None])
-    i, j = np.nonzero(np.triu(d2 <= r * r, 1))
+    c = mid - mid.mean(0)  # centred: the Gram form's round-off is relative to the ring's size
+    sq = np.einsum("ij,ij->i", c, c)
+    d2 = sq[:, None] + sq[None, :] - 2.0 * (c @ c.T)
+    i, j = np.nonzero(d2 <= r * r)
+    keep = j > i
+    i, j = i[keep], j[keep]
     sep = j - i
     keep = np.minimum(sep, n - sep) > skip
     return i[keep].astype(np.int64), j[keep].astype(np.int64)
