@@ -44,6 +44,13 @@ BLOCK = 2048  # edges per block of the KD-tree search: bounds its memory
 DENSE_MAX = 512  # up to this many edges the midpoints' distances are all compared at once
 
 
+def _apart(i, j, n, skip):
+    """Which pairs ``(i, j)`` have ``i < j`` and are more than ``skip`` edges apart around the
+    ring of ``n`` edges."""
+    sep = j - i
+    return (sep > 0) & (np.minimum(sep, n - sep) > skip)
+
+
 def _dense_candidates(mid, r, skip):
     """The pairs of :func:`candidate_blocks` for a small ring: every midpoint distance (n^2,
     at most 2 MB here) from the Gram matrix, cheaper than importing and querying a KD-tree (the
@@ -53,10 +60,7 @@ def _dense_candidates(mid, r, skip):
     sq = np.einsum("ij,ij->i", c, c)
     d2 = sq[:, None] + sq[None, :] - 2.0 * (c @ c.T)
     i, j = np.nonzero(d2 <= r * r)
-    keep = j > i
-    i, j = i[keep], j[keep]
-    sep = j - i
-    keep = np.minimum(sep, n - sep) > skip
+    keep = _apart(i, j, n, skip)
     return i[keep].astype(np.int64), j[keep].astype(np.int64)
 
 
@@ -96,8 +100,7 @@ def candidate_blocks(x, radius, skip, block=BLOCK):
         i = m["i"].astype(np.int64) + b0
         j = m["j"].astype(np.int64)
         del m
-        sep = j - i
-        keep = (sep > 0) & (np.minimum(sep, n - sep) > skip)
+        keep = _apart(i, j, n, skip)
         i, j = i[keep], j[keep]
         order = np.lexsort((j, i))
         yield i[order], j[order]

@@ -152,7 +152,7 @@ class RodModel:
     continuation in a natural curvature), with another stretching stiffness (the Newton
     homotopy), other arrays (a section or material key) or with self-contact is a new model,
     sharing the ring and its :class:`Stencils` (:meth:`with_rest`, :meth:`with_ea_scale`,
-    :meth:`with_arrays`, :meth:`with_contact`).
+    :meth:`with_arrays`; self-contact is given at construction, ``contact=``).
 
     ``terms`` (of :meth:`energy`, :meth:`energy_grad`, :meth:`local_hessians`) picks the strains
     that enter the quadratic law, from :data:`TERMS`: the energy with the other strains held at
@@ -176,7 +176,7 @@ class RodModel:
 
     def __setattr__(self, name, value):
         raise AttributeError(f"RodModel is a value: {name} cannot be assigned (make a new model "
-                             "with with_rest, with_ea_scale, with_arrays or with_contact)")
+                             "with with_rest, with_ea_scale or with_arrays)")
 
     def _new(self, **kw):
         args = dict(rest=self.rest, ea=self.ea, lbar=self.lbar, vlen=self.vlen,
@@ -197,10 +197,6 @@ class RodModel:
         if len(lbar) != self.n:
             raise ValueError("with_arrays: the node count differs")
         return self._new(lbar=lbar, vlen=vlen, rest=rest, ea=ea)
-
-    def with_contact(self, contact):
-        """The model with the self-contact barrier ``contact`` (or None)."""
-        return self._new(contact=contact)
 
     # ---------------------------------------------------------------- rest state and layout
     @property
@@ -323,10 +319,6 @@ class RodModel:
     def banded(self, hv, hs):
         """Upper banded storage (bw + 1, 4N) of the permuted Hessian from local Hessians."""
         return assembly.banded(self.stencils, hv, hs)
-
-    def quad(self, ab, p):
-        """``p . H p`` for the banded Hessian ``ab`` (:meth:`banded`) and ``p`` in dof order."""
-        return self.layout.quad(ab, p)
 
     def csr(self, hv, hs):
         """The Hessian as a scipy CSR matrix in the natural dof order."""

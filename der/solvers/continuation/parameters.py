@@ -126,10 +126,6 @@ class ModelParameter:
         self._arrays = _Cache(16)
         self._models = _Cache(16)
 
-    @property
-    def key(self):
-        return self.name
-
     def value(self, lam):
         """The key's value (its own units) at the continuation parameter ``lam``."""
         return lam * self.scale

@@ -413,19 +413,16 @@ class Continuation:
     def _ended(self, walk, res, nt, landed):
         """Has the accepted step passed an end of the range? Then the landing on it is the
         walk's last point."""
-        lam = res[1]
-        if (lam - walk.stop) * walk.sgn >= 0:
-            walk.pts.append(self.point(landed[0], walk.stop, *nt, landed[2], walk.branch))
-            walk.pts[-1].event = "end"
-            return True
-        if (lam - walk.lo) * walk.sgn < 0:
-            walk.pts.append(self.point(landed[0], walk.lo, *nt, landed[2], walk.branch))
-            walk.pts[-1].event = "end"
+        end = self._end_passed(walk, res[1])
+        if end is None:
+            return False
+        walk.pts.append(self.point(landed[0], end, *nt, landed[2], walk.branch))
+        walk.pts[-1].event = "end"
+        if (res[1] - walk.stop) * walk.sgn < 0:  # out through the start side, not at the stop
             folds = [f"{q.lam:.6g}" for q in walk.pts if q.event == "fold"]
             param = self.p.param
             walk.status = "left_range"
             walk.message = (f"the path turned back (fold at {param} = {', '.join(folds) or '?'}) "
                             f"and left the range through its start {param} = {walk.lo:.6g} "
                             f"without reaching {walk.stop}")
-            return True
-        return False
+        return True
