@@ -41,9 +41,15 @@ def self_contact(scene, x):
 
 
 def on_top(scene, x):
-    """Sign of each side midpoint's height relative to the centroid, e.g. '+-+-'."""
+    """Sign of each side midpoint's height above the ring's mean plane, e.g. '+-+-'. The plane
+    is the nodes' least-squares plane (its normal the smallest principal axis, turned to +z),
+    not z = const: a relaxed state may come out tilted (the flat ring's lowest eigenvector is
+    degenerate, so the start along it, and the placement of the state it reaches, can turn)."""
+    c = x - x.mean(0)
+    normal = np.linalg.eigh(c.T @ c)[1][:, 0]
+    normal *= 1.0 if normal[2] >= 0 else -1.0
     per_side = len(x) // scene.ring.sides
-    z = x[np.arange(scene.ring.sides) * per_side + per_side // 2, 2] - x[:, 2].mean()
+    z = c[np.arange(scene.ring.sides) * per_side + per_side // 2] @ normal
     return "".join("+" if v > 1e-6 else "-" if v < -1e-6 else "0" for v in z)
 
 

@@ -560,7 +560,9 @@ def _sha(*arrays):
 
 def test_without_contact_table_relaxation_and_path_are_bit_for_bit_todays():
     """Absent [contact], the model is exactly the one before contact: the numbers (and state
-    hashes) of main at the commit contact was built on (acb5c50)."""
+    hashes) of main at the commit contact was built on (acb5c50); the relaxation's since the
+    rigid modes' basis came from a Gram matrix instead of a QR, which moved the energy's last
+    digit (5.311450448284692 before)."""
     from der.solvers.multilevel import build, relax_scene
     from der.solvers.paths import trace_parameter_path
 
@@ -569,7 +571,7 @@ def test_without_contact_table_relaxation_and_path_are_bit_for_bit_todays():
     ring, model, r = relax_scene(sc)
     assert model.contact is None
     assert (repr(r.energy), r.iterations, _sha(r.state.q)) == (
-        "5.311450448284692", 18, "f92978b2318d8aca")
+        "5.3114504482846945", 18, "c59a66cee946bc83")
     sc = _scene("square-I", "mesh.nodes_per_edge=20")
     ring, model = build(sc)
     pts = trace_parameter_path(sc, ring, model, "curvature.out_of_plane", 0.0, 0.3, ds=0.05,

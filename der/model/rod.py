@@ -137,8 +137,11 @@ class RigidModes:
         B[:, 0, 4], B[:, 2, 4] = z, -x  # e_y x (x - c)
         B[:, 0, 5], B[:, 1, 5] = -y, x  # e_z x (x - c)
         B[:, 3, 3:] = s.t
-        Q, _ = np.linalg.qr(B.reshape(4 * n, 6))
-        return cls(Q)
+        B = B.reshape(4 * n, 6)
+        # orthonormal by the Cholesky factor of the 6 x 6 Gram matrix (a tenth of a QR's cost;
+        # the columns are far from dependent: translations are orthogonal to the centred
+        # rotations, and these to each other up to the ring's inertia)
+        return cls(B @ np.linalg.inv(np.linalg.cholesky(B.T @ B).T))
 
     def project(self, v):
         """``v`` with its rigid-motion part removed: ``v - Q (Q^T v)``."""

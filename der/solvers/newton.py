@@ -73,15 +73,43 @@ def factor(ab, tau_rel=0.0, shift_floor=0.0, max_tries=60, metric=None):
     d = np.abs(ab[-1])
     d = np.maximum(d, 1e-12 * d.max())
     w = d if metric is None else metric
-    tau = tau_rel
-    for k in range(max_tries):
+    taus = [tau_rel]
+    for _ in range(max_tries - 1):
+        taus.append(1e-8 if taus[-1] == 0.0 else taus[-1] * 10.0)
+
+    def attempt(k):
         m = np.array(ab, order="F")
-        m[-1] += tau * w + shift_floor * d
-        c = cholesky(m)
+        m[-1] += taus[k] * w + shift_floor * d
+        return cholesky(m)
+
+    # the first shift of the sequence that succeeds: the first three in turn (the common
+    # case), then, as positive definiteness only grows with tau, gallop (k = 4, 8, 16, ...)
+    # and bisect: the same tau as trying them all in turn, in about 2 log2(k) factorisations
+    # instead of k + 1 (13 failures on the first step from a prolonged start)
+    for k in range(min(3, max_tries)):
+        c = attempt(k)
         if c is not None:
-            return c, tau, k
-        tau = 1e-8 if tau == 0.0 else tau * 10.0
-    raise LinAlgError("no positive definite shift found")
+            return c, taus[k], k
+    if max_tries <= 3:
+        raise LinAlgError("no positive definite shift found")
+    lo, hi, step = 2, None, 2  # lo: a shift that fails; hi: one that succeeds
+    while hi is None:
+        k = min(lo + step, max_tries - 1)
+        ck = attempt(k)
+        if ck is not None:
+            hi, c = k, ck
+        elif k == max_tries - 1:
+            raise LinAlgError("no positive definite shift found")
+        else:
+            lo, step = k, 2 * step
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        cm = attempt(mid)
+        if cm is not None:
+            hi, c = mid, cm
+        else:
+            lo = mid
+    return c, taus[hi], hi
 
 
 def _solve(layout, c, g):

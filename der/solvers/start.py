@@ -38,13 +38,23 @@ def perturbed_state(ring, seed=0, amplitude=1e-3) -> RodState:
 
 def _node_tangents(state, joints):
     """Left and right unit tangents (N, 3) at each node: the bisector of the two edges at a
-    smooth vertex, each edge's own direction at a rigid joint (where the curve has a kink)."""
+    smooth vertex; at a rigid joint (where the curve has a kink) each side's end tangent, the
+    bisector at the edge's far node reflected in the edge (exact on a circular arc: the edge's
+    own direction, the chord, is off by half its turning angle: on square-I at 12 nodes per
+    edge that put an error of 0.1 into the prolonged joints' integrated curvature)."""
     _, _, t, _ = state.directors()
     tl, tr = np.roll(t, 1, axis=0), t.copy()
     b = tl + tr
     b /= np.linalg.norm(b, axis=1)[:, None]
     smooth = np.ones(len(t), bool)
     smooth[joints] = False
+    n = len(t)
+    j = np.flatnonzero(~smooth)
+    after, before = (j + 1) % n, (j - 1) % n  # far nodes of edge j and of edge j - 1
+    for side, far, edge in ((tr, after, j), (tl, before, before)):
+        ok = smooth[far]  # the far node is smooth (else keep the chord)
+        te, bf = t[edge[ok]], b[far[ok]]
+        side[j[ok]] = 2 * np.einsum("ij,ij->i", bf, te)[:, None] * te - bf
     tl[smooth] = b[smooth]
     tr[smooth] = b[smooth]
     return tl, tr
@@ -97,10 +107,30 @@ def prolong(coarse_ring, coarse_state, ring) -> RodState:
     joint = np.zeros(nc, bool)
     joint[coarse_ring.joints] = True
     d1 = (1 - w)[:, None] * d1c[a] + w[:, None] * d1c[b]
-    across = joint[b]  # a joint at node b separates coarse edges a and b: take the fine edge's
-    after = ((mf - sc[b]) % period) < 0.5 * period
-    d1[across] = d1c[np.where(after[across], b[across], a[across])]
+    across = joint[b]  # a joint at node b separates coarse edges a and b: extrapolate on the
+    after = ((mf - sc[b]) % period) < 0.5 * period  # fine edge's side, from its coarse edge
+    i = np.flatnonzero(across)
+    d1[i] = _extrapolated(d1c, mc, mf[i], a[i], b[i], after[i], joint, period)
     return RodState.from_positions(x, d1, mref_guess=ring.mbar.copy())
+
+
+def _extrapolated(d1c, mc, mf, a, b, after, joint, period):
+    """d1 at fine edge midpoints ``mf`` between the coarse midpoint of edge ``a`` and a joint
+    (``after`` False) or between the joint and coarse edge ``b``'s midpoint (True): linear in
+    arclength from that coarse edge and its neighbour away from the joint, so the coarse
+    edges' twist carries on to the joint (a constant d1 there put the twist of half a coarse
+    edge, 0.12 rad on square-I, into the joint's vertex). Constant where the neighbour is
+    beyond another joint (a side of one coarse edge)."""
+    nc = len(d1c)
+    near = np.where(after, b, a)
+    far = np.where(after, (b + 1) % nc, (a - 1) % nc)
+    # the far edge shares a node with the near one: after, node far; before, node near
+    shared = np.where(after, far, near)
+    ok = ~joint[shared]
+    w = ((mf - mc[near] + 0.5 * period) % period - 0.5 * period) / (
+        (mc[near] - mc[far] + 0.5 * period) % period - 0.5 * period)
+    w = np.where(ok, w, 0.0)
+    return d1c[near] + w[:, None] * (d1c[near] - d1c[far])
 
 
 def natural_state(ring, out_of_plane, in_plane):
@@ -137,3 +167,4 @@ def natural_state(ring, out_of_plane, in_plane):
     gap = max(float(np.linalg.norm(gap_x)), float(turn))
     x = x[:n] - np.arange(n)[:, None] / n * gap_x
     return RodState.from_positions(x, F[:n, :, 0], mref_guess=ring.mbar.copy()), gap
+
