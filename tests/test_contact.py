@@ -704,3 +704,36 @@ def test_small_rings_find_the_kd_trees_candidate_pairs(n, monkeypatch):
         assert len(dense) == 1 and len(dense[0][0]) > 0
         for k in range(2):
             assert np.array_equal(dense[0][k], np.concatenate([b[k] for b in tree]))
+
+
+def test_pair_list_gives_what_a_search_at_every_state_gives():
+    """The contact model's pair list (kept while no node moves more than half its skin) against
+    a fresh model, which searches at the state itself, along small random moves about the
+    stacked circles: the same energy, gradient and active blocks, a lower bound of the smallest
+    distance that holds, the same step bound; the list is not searched again at every state."""
+    from der.analysis.contact import max_step_before_contact
+    from der.analysis.contact_model import ContactModel
+
+    ring, model, r = _stacked(5e-4, m=16)
+    c = model.contact
+    fresh = lambda: ContactModel(c.lbar, c.vlen, c.d, c.dhat, c.stiffness)
+    rng = np.random.default_rng(7)
+    x = r.state.x.copy()
+    c.terms(x)
+    searches = c.searches
+    # a slow rigid rotation (no distance changes, but the nodes move out of the list's skin)
+    # and small random moves
+    th = 0.5 * c.dhat / np.abs(x).max()
+    rot = np.array([[np.cos(th), -np.sin(th), 0], [np.sin(th), np.cos(th), 0], [0, 0, 1]])
+    for k in range(40):
+        x = x @ rot.T + rng.normal(size=x.shape) * 0.03 * c.dhat
+        E, g, H, nodes = c.terms(x, True)
+        E0, g0, H0, nodes0 = fresh().terms(x, True)
+        assert E == E0 and np.array_equal(g, g0)
+        assert np.array_equal(nodes, nodes0) and np.array_equal(H, H0)
+        assert 0 < E < np.inf
+        dmin = c.min_distance(x)[0]
+        assert c.lower_bound(x) <= dmin
+        dx = rng.normal(size=x.shape) * 0.2 * c.dhat * (k % 3)
+        assert c.max_step(x, dx) == max_step_before_contact(x, dx, c.d, c.skip)
+    assert 0 < c.searches - searches < 20  # the list was kept, and renewed

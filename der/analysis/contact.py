@@ -22,7 +22,8 @@ number of neighbours along the rod within ``r`` (~ r / l per edge, all skipped).
 - :func:`max_step_before_contact`: a step fraction that keeps every gap positive (additive CCD).
 
 For a contact energy fix ``skip`` once from the rest lengths (e.g. ``max(2, ceil(3 (d + dhat)
-/ min(lbar)))``) so that the pairs considered never change with the state.
+/ min(lbar)))``) so that the pairs considered never change with the state. The barrier as a
+term of a model's energy is :class:`der.analysis.contact_model.ContactModel`.
 """
 from __future__ import annotations
 
@@ -392,106 +393,3 @@ def max_step_before_contact(x, dx, d, skip=None, min_fraction=0.1, max_iter=1000
         if t < 1.0:
             return a0 + t / k_sub
     return 1.0
-
-
-def _layer_pressure(d, dhat, gap, kappa=1.0, samples=4001):
-    """Line pressure between two parallel straight layers at gap ``gap`` of the node-edge
-    barrier summed as a double integral (pair weight ``ds ds'``, both layers' nodes), for
-    stiffness ``kappa``: ``-dE/dD`` per unit length, ``D = d + gap``."""
-    D = d + gap
-    smax = np.sqrt(max((d + dhat) ** 2 - D ** 2, 0.0))
-    s = np.linspace(-smax, smax, samples)
-    r = np.sqrt(D * D + s * s)
-    g = r - d
-    h = g - dhat
-    inside = g < dhat
-    b1 = np.where(inside, -(2.0 * h * np.log(np.where(inside, g, dhat) / dhat) + h * h / g), 0.0)
-    return float(-2.0 * kappa * np.trapezoid(b1 * D / r, s))
-
-
-class ContactModel:
-    """The self-contact barrier of a ring in the model's units (lengths / L, energies / (G J /
-    L)), for :class:`der.model.rod.RodModel` (its ``contact``).
-
-    Pairs: edge-edge (IPC's mollifier, zero for parallel edges, weight ``lbar_i lbar_j``) and
-    node-edge (weight ``vlen_k lbar_j``), more than ``skip = max(2, ceil(3 (d + dhat) /
-    min lbar))`` edges apart (fixed, so the pairs considered never change with the state), found
-    within ``d + dhat`` at every state. The stiffness is scaled so that two parallel layers at
-    the gap ``dhat / 4`` press on each other with the line pressure ``stiffness`` (G J / L^2).
-    """
-
-    def __init__(self, lbar, vlen, thickness, activation, stiffness):
-        self.lbar = np.ascontiguousarray(lbar, dtype=float)
-        self.vlen = np.ascontiguousarray(vlen, dtype=float)
-        self.n = len(self.lbar)
-        self.d, self.dhat, self.stiffness = float(thickness), float(activation), float(stiffness)
-        self.skip = max(2, int(np.ceil(3 * (self.d + self.dhat) / self.lbar.min())))
-        self.kappa = self.stiffness / _layer_pressure(self.d, self.dhat, 0.25 * self.dhat)
-        self._ref = None  # (x, smallest distance there): see lower_bound
-        self._last = None  # (x, terms with the Hessian): energy, gradient and blocks at one x
-
-    @classmethod
-    def from_ring(cls, ring, spec):
-        """From a built ring and a :class:`der.scene.specs.ContactSpec` (metres)."""
-        return cls(ring.lbar, ring.vlen, spec.thickness / ring.L, spec.activation / ring.L,
-                   spec.stiffness)
-
-    def pairs(self, x):
-        """(nodes (M, 4), weight (M,), eps_x (M,)) of the pairs within ``d + dhat`` at ``x``."""
-        n, r = self.n, self.d + self.dhat
-        i, j, _ = close_pairs(x, r, self.skip)
-        k, e, _ = close_point_edge_pairs(x, r, self.skip)
-        nodes = np.concatenate([edge_pair_nodes(n, i, j), point_edge_nodes(n, k, e)])
-        weight = np.concatenate([self.lbar[i] * self.lbar[j], self.vlen[k] * self.lbar[e]])
-        eps = np.concatenate([mollifier_eps(self.lbar, i, j), np.zeros(len(k))])
-        return nodes, weight, eps
-
-    def lower_bound(self, x):
-        """A lower bound of the smallest distance at ``x`` between edges more than ``skip``
-        apart: the smallest distance at a reference state less twice the largest node
-        displacement from it (a segment distance moves by at most that); the reference is
-        renewed at ``x`` (one :func:`self_contact`) when the bound comes within ``d + dhat``."""
-        if self._ref is not None and self._ref[0].shape == x.shape:
-            xr, dr = self._ref
-            lb = dr - 2.0 * float(np.sqrt(((x - xr) ** 2).sum(1).max())) * (1 + 1e-12)
-            if lb >= self.d + self.dhat:
-                return lb
-        dmin = float(self.min_distance(x)[0])
-        self._ref = (np.array(x, dtype=float), dmin)
-        return dmin
-
-    def terms(self, x, want_hess=False):
-        """(energy, gradient (N, 3), Hessian blocks (M, 12, 12), nodes (M, 4)) at ``x``; only
-        the pairs whose barrier is active are returned with ``want_hess``. The energy is
-        ``inf`` if a gap is not positive. Far from contact (:meth:`lower_bound` at least
-        ``d + dhat``, where every barrier is exactly zero) no pair is searched."""
-        x = np.ascontiguousarray(x, dtype=float)
-        if self.lower_bound(x) >= self.d + self.dhat:
-            return 0.0, np.zeros((self.n, 3)), np.zeros((0, 12, 12)), np.zeros((0, 4), np.int64)
-        last = self._last
-        if last is not None and np.array_equal(last[0], x):  # e.g. gradient, then the blocks
-            E, g, H, nodes = last[1]
-            return E, g.copy(), H, nodes
-        nodes, w, eps = self.pairs(x)
-        E, g, H = contact_terms(x, nodes, self.d, self.dhat, self.kappa, w, eps, True)
-        keep = np.any(H != 0.0, axis=(1, 2))
-        H, nodes = H[keep], nodes[keep]
-        self._last = (x.copy(), (E, g.copy(), H, nodes))
-        return E, g, H, nodes
-
-    def energy(self, x):
-        return self.terms(x, False)[0]
-
-    def min_distance(self, x):
-        """(smallest segment distance between edges more than ``skip`` apart, its pair)."""
-        _, dmin, pair = self_contact(x, self.d, self.skip)
-        return dmin, pair
-
-    def max_step(self, x, dx):
-        """A step fraction in [0, 1] along ``x + t dx`` (positions) keeping every gap positive:
-        1 at once when no distance can fall by the step's ``2 max |dx|`` to ``d``."""
-        x = np.ascontiguousarray(x, dtype=float)
-        vmax = float(np.sqrt((np.asarray(dx) ** 2).sum(1).max()))
-        if self.lower_bound(x) - self.d > 2.0 * vmax * (1 + 1e-12):
-            return 1.0
-        return max_step_before_contact(x, dx, self.d, self.skip)

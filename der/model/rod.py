@@ -12,7 +12,8 @@ The ring's periodic topology is first-class: the Hessian is stored in LAPACK upp
 of the dofs reordered node 0, N-1, 1, N-2, ... (``RodModel.pos``), which folds the loop's
 wrap-around into a band of half-width about 20, so a Cholesky factorisation costs O(N).
 
-Self-contact (optional, ``RodModel.contact``: e.g. :class:`der.analysis.contact.ContactModel`)
+Self-contact (optional, ``RodModel.contact``: e.g.
+:class:`der.analysis.contact_model.ContactModel`)
 adds its barrier to the energy and gradient, and its Hessian blocks couple nodes far apart
 along the ring: :meth:`RodModel.hessian` then puts the dofs in a reverse Cuthill-McKee order
 of the node graph with the contact pairs (:class:`BandLayout`), in which stacked layers (a

@@ -40,7 +40,7 @@ def model_of(scene, ring):
 
     if scene.contact is None:
         return RodModel(ring)
-    from der.analysis.contact import ContactModel
+    from der.analysis.contact_model import ContactModel
 
     return RodModel(ring, contact=ContactModel.from_ring(ring, scene.contact))
 

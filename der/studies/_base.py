@@ -219,7 +219,7 @@ def contact_summary(scene, ring, state, where="") -> dict:
 
 
 def _contact_model_summary(scene, ring, state, where):
-    from der.analysis.contact import ContactModel
+    from der.analysis.contact_model import ContactModel
 
     c = scene.contact
     cm = ContactModel.from_ring(ring, c)
