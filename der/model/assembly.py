@@ -61,7 +61,21 @@ class BandLayout:
     @classmethod
     def with_pairs(cls, stencils, nodes):
         """Reverse Cuthill-McKee order of the ring's node graph (stencils: nodes up to 2 apart)
-        with the contact pairs' nodes (M, 4) joined, and the band it needs."""
+        with the contact pairs' nodes (M, 4) joined, and the band it needs. The same pairs give
+        the same layout object (the last ``PAIR_LAYOUTS`` are kept): a solver may keep what it
+        derived from it."""
+        nodes = np.ascontiguousarray(nodes, dtype=np.int64)
+        key = (stencils.n, nodes.tobytes())
+        lay = _pair_layouts.get(key)
+        if lay is None:
+            lay = cls._rcm(stencils, nodes)
+            if len(_pair_layouts) >= PAIR_LAYOUTS:
+                _pair_layouts.pop(next(iter(_pair_layouts)))
+            _pair_layouts[key] = lay
+        return lay
+
+    @classmethod
+    def _rcm(cls, stencils, nodes):
         import scipy.sparse as sp
         from scipy.sparse.csgraph import reverse_cuthill_mckee
 
@@ -76,6 +90,10 @@ class BandLayout:
         node_pos[order] = np.arange(n)
         pos = node_layout(node_pos)
         return cls(pos, max(stencils.span(pos), pair_span(pos, nodes)))
+
+
+PAIR_LAYOUTS = 16  # contact layouts kept by BandLayout.with_pairs, keyed by their pairs
+_pair_layouts = {}
 
 
 def pair_span(perm, nodes):

@@ -80,7 +80,12 @@ class BorderedSolver:
 
         ridx, rval, rptr = self._csr_rows()
         if contact is not None:
-            self._order(BandLayout.with_pairs(self.stencils, contact[1]).pos)
+            lay = BandLayout.with_pairs(self.stencils, contact[1])
+            if lay is not getattr(self, "_contact", (None,))[0]:
+                self._order(lay.pos)
+            else:  # the same pairs as last time: the same order and band
+                self.perm, self.kl = self._contact[1:]
+                self.ku = self.kl
         elif self.kl is None or self.perm is not self._plain[0]:
             self.perm, self.kl = self._plain
             self.ku = self.kl
@@ -88,6 +93,8 @@ class BorderedSolver:
             self.kl = self.ku = self._band(ridx, rptr, contact)
             if contact is None:
                 self._plain = (self.perm, self.kl)
+            else:
+                self._contact = (lay, self.perm, self.kl)
         kl = ku = self.kl
         ab = np.empty((2 * kl + ku + 1, self.nd + self.nc), order="F")
         st = self.stencils
