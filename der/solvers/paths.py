@@ -22,15 +22,18 @@ from der.solvers.start import flat_state
 
 def _stability_fn(n_eigs, constraints_of=None, n_rigid=6):
     """Stability of path points, ``fn(model, state, lam)``: each call starts its shift search at
-    the lowest eigenvalue of the call before (the path's eigenvalues move little from point to
-    point). ``constraints_of(state, lam)``: the constraint rows the Hessian is restricted to."""
+    the lowest eigenvalue of the call before and, where the index found there was at least
+    ``n_eigs``, asks for ``n_eigs`` eigenvalues more than that index (the path's eigenvalues
+    move little from point to point: an unstable stretch of index 30 would otherwise solve for
+    4, 8, 16 and 32 eigenvalues at every point), doubling their number while every one found is
+    negative. ``constraints_of(state, lam)``: the constraint rows the Hessian is restricted to."""
     from der.analysis.stability import stability
 
-    last = [None]
+    last = [None, 0]  # the lowest eigenvalue and the index of the call before
 
     def fn(model, state, lam):
         cons = constraints_of(state, lam) if constraints_of else None
-        k = n_eigs
+        k = n_eigs if last[1] < n_eigs else min(64, last[1] + n_eigs)
         while True:
             st = stability(model, state, k, constraints=cons, n_rigid=n_rigid,
                            equilibrium_known=True,  # path points are converged equilibria
@@ -39,7 +42,7 @@ def _stability_fn(n_eigs, constraints_of=None, n_rigid=6):
                 break
             k *= 2  # every eigenvalue found is negative: more, for the whole index
         if len(st.eigenvalues):
-            last[0] = float(st.eigenvalues[0])
+            last[0], last[1] = float(st.eigenvalues[0]), st.index
         return st
     return fn
 
