@@ -4,6 +4,7 @@ type-I square (scenes/square-I.toml) at increasing mesh sizes, against the relax
     python benchmarks/bench_contact.py                       # 50 200 800 2000 nodes per edge
     python benchmarks/bench_contact.py --meshes 50 200 --all-pairs
     python benchmarks/bench_contact.py --on-off           # the contact model's cost, 50 per edge
+    python benchmarks/bench_contact.py --on-off --der ../other-checkout
 
 Columns: nodes per edge, total nodes N, warm wall time of ``relax_scene`` (one run, numba
 compiled), best-of-``--repeat`` time of ``self_contact`` with the thickness max(t, h) as
@@ -17,10 +18,12 @@ to 800 nodes per edge. Target (issue #15): at 800 nodes per edge, under 10 % of 
 and under 100 MB.
 
 ``--on-off``: the contact model's cost (issue #15, target at most 2x): square-I at
-``--on-off-mesh`` nodes per edge (50), warm, best of ``--relax-repeat`` runs, without and with
-``[contact]`` (its defaults): the relaxation at natural curvature 0.5 (no contact reached) and
-1 (stacked circles, the barrier active), and the path in ``curvature.out_of_plane`` from 0 to
-1.2 with stability and branch switching (the branch followed reaches the stacked circles).
+``--on-off-mesh`` nodes per edge (50), warm, without and with ``[contact]`` (its defaults), the
+two run in turn (off, on, off, on, ...): the relaxation at natural curvature 0.5 (no contact
+reached) and 1 (stacked circles, the barrier active), best of ``--relax-repeat`` runs, and the
+path in ``curvature.out_of_plane`` from 0 to 1.2 with stability and branch switching (the
+branch followed reaches the stacked circles), once. ``--der PATH``: time the der of another
+checkout (e.g. a worktree of an older commit) with this script.
 """
 from __future__ import annotations
 
@@ -35,7 +38,10 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = ROOT / "scenes" / "square-I.toml"
-sys.path.insert(0, str(ROOT))  # the der of this checkout
+if "--der" in sys.argv:  # the der of another checkout
+    sys.path.insert(0, str(Path(sys.argv[sys.argv.index("--der") + 1]).resolve()))
+else:
+    sys.path.insert(0, str(ROOT))  # the der of this checkout
 
 
 def _hwm_reset():
@@ -110,6 +116,7 @@ def main(argv=None):
     ap.add_argument("--all-pairs", action="store_true", help="also time the old O(N^2) check")
     ap.add_argument("--on-off", action="store_true", help="contact on against off, and stop")
     ap.add_argument("--on-off-mesh", type=int, default=50)
+    ap.add_argument("--der", help="the checkout whose der is timed (default this one)")
     args = ap.parse_args(argv)
     if args.on_off:
         return on_off(args.on_off_mesh, args.relax_repeat)
@@ -174,12 +181,15 @@ def main(argv=None):
         print(line, flush=True)
 
 
-def _timed(fn, repeat):
-    best, out = np.inf, None
+def _interleaved(fns, repeat):
+    """Best-of-``repeat`` seconds and last result of each of ``fns``, run in turn (A, B, A, B,
+    ...) so that a change in the machine's load falls on all of them alike."""
+    best, out = [np.inf] * len(fns), [None] * len(fns)
     for _ in range(repeat):
-        t = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t)
+        for k, fn in enumerate(fns):
+            t = time.perf_counter()
+            out[k] = fn()
+            best[k] = min(best[k], time.perf_counter() - t)
     return best, out
 
 
@@ -230,8 +240,7 @@ def on_off(m, repeat):
              ("path 0 -> 1.2", lambda c: _path_case(m, c), 1)]
     print(f"{'case':>22} {'off s':>8} {'on s':>8} {'on/off':>7}  results (off | on)")
     for name, make, rep in cases:
-        t_off, r_off = _timed(make(False), rep)
-        t_on, r_on = _timed(make(True), rep)
+        (t_off, t_on), (r_off, r_on) = _interleaved([make(False), make(True)], rep)
         print(f"{name:>22} {t_off:8.3f} {t_on:8.3f} {t_on / t_off:7.2f}  {r_off} | {r_on}",
               flush=True)
 
