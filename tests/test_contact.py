@@ -739,3 +739,28 @@ def test_pair_list_gives_what_a_search_at_every_state_gives():
         dx = rng.normal(size=x.shape) * 0.2 * c.dhat * (k % 3)
         assert c.max_step(x, dx) == max_step_before_contact(x, dx, c.d, c.skip)
     assert 0 < c.searches - searches < 20  # the list was kept, and renewed
+
+
+def test_atlas_reads_contact_from_the_contact_model():
+    """The atlas's ``self_contact`` flag: with [contact] a pair within the barrier's reach (the
+    stacked circles touch, a gap above d); without it the contact-free criterion (closer than
+    the section's larger side), which flags the same circles as passing through."""
+    import math
+
+    from der.solvers.atlas_identity import Atlas
+
+    ring, model, r = _stacked(5e-4)
+    atlas = Atlas(_scene("square-I", "mesh.nodes_per_edge=20", "curvature.out_of_plane=1.0",
+                         "contact.thickness=5e-4", "states.budget_s=60"), math.inf)
+    hit, dmin = atlas._contact(r.state.x)
+    assert hit and dmin >= (1 - 1e-3) * model.contact.d
+    bare = Atlas(_scene("square-I", "mesh.nodes_per_edge=20", "curvature.out_of_plane=1.0",
+                        "states.budget_s=60"),
+                 math.inf)
+    assert bare.model.contact is None
+    hit0, dmin0 = bare._contact(r.state.x)
+    assert hit0 and dmin0 == pytest.approx(dmin, rel=1e-9)
+    # 1.5 times larger: the layers 1.5 d apart, out of the barrier's reach (d + dhat = 1.25 d)
+    # but closer than the section's width (4 d), which the contact-free criterion flags
+    wide = r.state.x * 1.5
+    assert not atlas._contact(wide)[0] and bare._contact(wide)[0]

@@ -228,6 +228,20 @@ class Atlas:
         if all(shape_distance(x, y) > SAME_SHAPE for y in self.saddles):
             self.saddles.append(x.copy())
 
+    def _contact(self, x):
+        """(flag, smallest distance / L) of ``self_contact``: without ``[contact]`` whether two
+        parts are closer than the section's larger side (touching or passing through, which
+        the model does not prevent); with it, whether a pair is within the barrier's reach
+        ``d + dhat`` (touching: the contact model keeps every gap above ``d``)."""
+        c = self.model.contact
+        if c is None:
+            from der.analysis.contact import self_contact
+
+            hit, dmin, _ = self_contact(x, self.thick)
+            return hit, dmin
+        dmin = c.min_distance(x)[0]
+        return dmin < c.d + c.dhat, dmin
+
     def _found_by(self, sid, search):
         a = self.states[sid]
         if search not in a.found_by:
@@ -246,9 +260,7 @@ class Atlas:
             if d < SAME_SHAPE:
                 conf, sym, new_conf = a.configuration, k, False
                 break
-        from der.analysis.contact import self_contact
-
-        hit, dmin, _ = self_contact(state.x, self.thick)
+        hit, dmin = self._contact(state.x)
         a = AtlasState(len(self.states), state, float(energy), min_eig,
                        stacking(self.ring, state.x, self.thick), conf, sym, [search],
                        bool(hit), float(dmin))

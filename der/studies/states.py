@@ -152,7 +152,10 @@ def compute(scene, progress=None) -> StateAtlas:
         cross_check(res, deadline=t0 + 0.97 * scene.states.budget_s)
     res.wall_time_s = time.perf_counter() - t0
     n_contact = sum(a.self_contact for a in res.states)
-    if n_contact:
+    if n_contact and scene.contact is not None:
+        log.info("%s: %d of %d stable states are in contact (a pair within the barrier's "
+                 "reach; self_contact in states.csv)", scene.name, n_contact, len(res.states))
+    elif n_contact:
         warn(f"{scene.name}: {n_contact} of {len(res.states)} stable states touch or pass "
              "through themselves (self_contact in states.csv); the model has no contact, so "
              "they are not physical")
