@@ -172,3 +172,29 @@ def test_bvp_time_budget_is_a_status():
     scene = der.load_scene(SQUARE, {"bvp.to": 2.0, "bvp.time_budget_s": 1e-3})
     res = der.bvp(scene, progress=False)
     assert res.status == "not_converged" and "time budget" in res.message
+
+
+def test_edge_length_path_frames_are_drawn_at_their_own_length(tmp_path):
+    """Along ``ring.edge_length`` each animation frame is in metres at its own L (the ring's
+    perimeter 4 L at that value) with its own G J / L in ``energy_J``, as path.csv has it."""
+    import csv
+
+    import numpy as np
+
+    from der.output.vtk import read_frame, read_pvd
+
+    scene = der.load_scene(SQUARE, {"mesh.nodes_per_edge": 12, "curvature.out_of_plane": 0.3})
+    p = der.path(scene, param="ring.edge_length", start=0.2, stop=0.3, progress=False)
+    assert p.completed, p.message
+    out = p.save(tmp_path / "p")
+    steps = read_pvd(out / "path_animation.pvd")
+    rows = list(csv.DictReader(open(out / "path.csv")))
+    assert len(steps) == len(rows) == len(p.points)
+    for k in (0, len(steps) // 2, len(steps) - 1):
+        fr = read_frame(steps[k][1])
+        L = float(rows[k]["param"])  # in metres
+        perimeter = np.linalg.norm(np.roll(fr.nodes, -1, axis=0) - fr.nodes, axis=1).sum()
+        assert perimeter == pytest.approx(4 * L, rel=1e-6)
+        assert float(fr.fields["energy_J"]) == pytest.approx(float(rows[k]["energy_J"]),
+                                                             rel=1e-9)
+    assert float(rows[-1]["param"]) == pytest.approx(0.3)

@@ -191,7 +191,7 @@ def synthetic_frame(shape="twisted_circle", n=96, radius=0.1, turns=1.0, time=0.
 
 
 def frame_from_state(ring, model, state, time=0.0, section=None, fields=None,
-                     loaded_edges=()) -> RingFrame:
+                     loaded_edges=(), units=None) -> RingFrame:
     """The :class:`RingFrame` of a DER state, in SI units.
 
     Parameters
@@ -210,6 +210,10 @@ def frame_from_state(ring, model, state, time=0.0, section=None, fields=None,
         over the computed ``U_L_GJ`` (the model's dimensionless energy) and ``energy_J``.
     loaded_edges : sequence of int
         edges carrying the loads, marked ``loaded = 1``.
+    units : (L, energy_scale), optional
+        the edge length L (m) that the state's positions are in units of and G J / L (J), when
+        they are not the ring's: along a path in ``ring.edge_length`` or a section key, the
+        values at the frame's parameter.
 
     Returns
     -------
@@ -221,15 +225,14 @@ def frame_from_state(ring, model, state, time=0.0, section=None, fields=None,
         rate ``(m - mbar) / l`` (away from the natural twist, so that a rigid joint's built-in
         twist does not show) per node in 1/m, ``l`` the vertex's Voronoi length.
     """
-    L = ring.L
+    L, scale = (ring.L, ring.energy_scale) if units is None else units
     es_, eb_, et_, ev, es = model.energy_parts(state)
     st = model.strains(state)
     d1, d2, le = st.d1, st.d2, st.length
-    scale = ring.energy_scale
     dens = (0.5 * (ev + np.roll(ev, -1)) + es) * scale / (le * L)
     w = section.width if section is not None else 0.0
     h = section.height if section is not None else 0.0
-    vl = ring.vlen * L
+    vl = model.vlen * L
     loaded = np.zeros(len(state.x), dtype=np.int8)
     loaded[np.asarray(loaded_edges, dtype=int)] = 1
     energy = float(es_ + eb_ + et_)

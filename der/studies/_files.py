@@ -3,13 +3,16 @@ from __future__ import annotations
 
 
 
-def frame_fields(scene, ring, param_name, param, energy, stable=None, index=None) -> dict:
-    """Field data of a frame: scene, the path parameter, U L/GJ and J, stability."""
+def frame_fields(scene, ring, param_name, param, energy, stable=None, index=None,
+                 energy_scale=None) -> dict:
+    """Field data of a frame: scene, the path parameter, U L/GJ and J, stability;
+    ``energy_scale``: G J / L (J) at the frame, if not the ring's."""
     f = {"scene": scene.name, "param_name": param_name,
          "param": float(param)}
     if energy is not None:
         f["U_L_GJ"] = float(energy)
-        f["energy_J"] = float(energy) * ring.energy_scale
+        f["energy_J"] = float(energy) * (ring.energy_scale if energy_scale is None
+                                         else energy_scale)
     if stable is not None:
         f["stable"] = bool(stable)
     if index is not None:
@@ -31,11 +34,14 @@ def write_state(out, scene, ring, model, state, name, fields=None, loaded_edges=
     return str(path.relative_to(out.path))
 
 
-def write_animation(out, scene, ring, model, frames, name, loaded_edges=(), model_at=None):
+def write_animation(out, scene, ring, model, frames, name, loaded_edges=(), model_at=None,
+                    units_at=None):
     """An animation ``name.pvd`` of ``frames``: (time, state, fields) triples, or (time, state,
     fields, point_data) with extra per-node arrays, with strictly increasing times.
     ``model_at(fields)``: the model of a frame (along a path, the model at its parameter
-    value), or None for ``model`` throughout."""
+    value), or None for ``model`` throughout; ``units_at(fields)``: the frame's (L, G J / L)
+    (along a path in ``ring.edge_length`` or a section key, at its parameter value), or None
+    for the ring's."""
     from der.output.frames import frame_from_state
     from der.output.vtk import AnimationWriter
 
@@ -43,7 +49,8 @@ def write_animation(out, scene, ring, model, frames, name, loaded_edges=(), mode
         for time, state, fields, *extra in frames:
             m = model if model_at is None else model_at(fields)
             fr = frame_from_state(ring, m, state, time, scene.section, fields=fields,
-                                  loaded_edges=loaded_edges)
+                                  loaded_edges=loaded_edges,
+                                  units=None if units_at is None else units_at(fields))
             if extra and extra[0]:
                 fr.point_data.update(extra[0])
             w.add(fr)

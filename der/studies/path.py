@@ -222,12 +222,16 @@ def write(path, out) -> dict:
     if reference is not None:
         summary["path_reference"] = str(reference)
     if scene.path.animate and scene.output.vtk and path.segments[0].points:
-        frames = [(float(i), p.state, frame_fields(scene, path.ring, path.param, p.lam,
-                                                    p.energy, p.stable, p.index))
+        par = path.parameter  # the frames' model and units at their parameter value
+        frames = [(float(i), p.state, frame_fields(
+                      scene, path.ring, path.param, p.lam, p.energy, p.stable, p.index,
+                      energy_scale=None if par is None else par.energy_scale(p.lam)))
                   for i, p in enumerate(path.segments[0].points)]
         summary["animation"] = write_animation(
             out, scene, path.ring, path.model, frames, "path_animation",
-            model_at=lambda f: path.parameter.model_at(f["param"]))
+            model_at=None if par is None else lambda f: par.model_at(f["param"]),
+            units_at=None if par is None else lambda f: (par.edge_length(f["param"]),
+                                                         par.energy_scale(f["param"])))
     return summary
 
 

@@ -84,6 +84,10 @@ class CurvatureParameter:
     def energy_scale(self, lam):
         return self.base.ring.energy_scale
 
+    def edge_length(self, lam):
+        """L (m) at ``lam``: the positions' unit."""
+        return self.base.ring.L
+
 
 class BendingParameter:
     """The bending angle Theta (radians) as the parameter: the model is fixed; Theta enters
@@ -105,6 +109,10 @@ class BendingParameter:
 
     def energy_scale(self, lam):
         return self.base.ring.energy_scale
+
+    def edge_length(self, lam):
+        """L (m) at ``lam``: the positions' unit."""
+        return self.base.ring.L
 
 
 class ModelParameter:
@@ -168,6 +176,10 @@ class ModelParameter:
     def energy_scale(self, lam):
         """G J / L in joules at ``lam``."""
         return self.arrays(lam)["energy_scale"]
+
+    def edge_length(self, lam):
+        """L (m) at ``lam``: the positions' unit (the value itself along ``ring.edge_length``)."""
+        return self.value(lam) if self.name == "ring.edge_length" else self.scene.ring.edge_length
 
     def _step(self, lam):
         return 1e-3 * max(abs(lam), 1e-2)
