@@ -341,32 +341,51 @@ def test_branch_leaves_a_turning_branch_point_where_the_other_tangent_fails():
     assert br.points[-1].lam == 2.0 and br.points[-1].energy < 0.1
 
 
-def test_branch_runs_through_a_branch_point_that_it_reaches_with_t_lam_to_zero():
-    """pentagon-I: the followed branch runs into a point near 0.2405 where t_lam -> 0 and the
-    two lowest eigenvalues go to zero together (~t_lam^2 and faster: the branch reaches a
-    double branch point of a symmetric path, bifurcating from it). The corrector fails beside
-    it, and halving the step only brought the next point nearer: the branch ended
-    'step_too_small' at 0.240493 (75 points). A step that fails down to ds_min is now retried
-    as first-order steps of growing length, which land beyond the point. Measured at 25 nodes
-    per edge to 0.5: through 0.2405 (a turn, labelled fold) the branch runs on into its own
-    mirror image (fold 0.431469 at U 6.1949 again) and back to its branch point on the main
-    path: 'returned', 186 points."""
-    scene = der.load_scene(SCENES / "pentagon-I.toml", ["mesh.nodes_per_edge=25"])
+def test_null_dim_counts_the_eigenvalues_at_zero_together():
+    from der.solvers.continuation.events import null_dim
+
+    assert null_dim([-7.5e-7, -1.7e-10, 0.0801, 0.0803]) == 2    # pentagon-I's double point
+    assert null_dim([-1.0e-6, 1.4e-10, 0.1616, 0.1619]) == 2     # the same at 25 nodes
+    assert null_dim([3e-7, 0.02, 0.05, 0.1]) == 1                # a simple branch point
+    assert null_dim([-0.01, 0.02, 0.05]) == 1                    # no gap: nothing at zero
+    assert null_dim(None) == 1
+
+
+def test_branch_leaves_a_double_branch_point_along_the_symmetric_path():
+    """pentagon-I at its own 50 nodes per edge: the followed branch (mirror-symmetric, from the
+    main path's double branch point at 0.1778) runs back into a point near 0.2398 where t_lam
+    -> 0 and two eigenvalues go to zero together (-7.5e-7 and -1.7e-10 at the located point,
+    the next two 0.0801 and 0.0803): a double branch point of another D5-symmetric path. With
+    one kernel vector bordered (other_tangent's simple case) the step off it failed down to
+    ds_min and the branch ended 'step_too_small' at 0.239816 (112 points). The point is now a
+    turning branch point with a two-dimensional kernel; the symmetric path's tangent (K z = -b
+    orthogonal to K's near kernel) gives index 0 one way and 2 the other a trial step on, and
+    the branch goes on along the stable half. Measured to 0.5: 'completed', one turning branch
+    point at 0.239816, index 0 from there with the lowest pair equal (0.0003 at 0.2405,
+    growing)."""
+    scene = der.load_scene(SCENES / "pentagon-I.toml")
     ring = build_ring(scene)
+    from der.solvers.continuation.events import null_dim
     from der.solvers.paths import trace_parameter_path
 
     main, br = trace_parameter_path(scene, ring, RodModel(ring), "curvature.out_of_plane", 0.0,
-                                    0.5, ds_min=1e-6, max_points=600,
-                                    check_resolution=False)[:2]
+                                    0.5, max_points=600)[:2]
     assert main.completed, main.message
-    assert br.status == "returned", f"{br.status}: {br.message}"
-    assert min(p.lam for p in br.points) < 0.19          # back at the start, past 0.2405
-    turns = [p for p in br.points if p.event == "fold"]
-    assert any(abs(p.lam - 0.2405) < 0.002 for p in turns)
-    # the energy is continuous along the branch: no step jumps between branches
-    lam = np.array([p.lam for p in br.points])
-    U = np.array([p.energy for p in br.points])
-    assert np.all(np.abs(np.diff(U)) < 40 * np.abs(np.diff(lam)) + 0.05)
+    assert br.completed, f"{br.status}: {br.message}"
+    assert br.points[-1].lam == 0.5
+    turns = [i for i, p in enumerate(br.points) if p.turning]
+    assert len(turns) == 1
+    i = turns[0]
+    bp = br.points[i]
+    assert bp.lam == pytest.approx(0.2398, abs=5e-4)
+    assert null_dim(bp.eigs) == 2 and np.abs(bp.eigs[:2]).max() < 1e-5 < bp.eigs[2]
+    after = br.points[i + 1:]
+    assert all(b.lam > a.lam for a, b in zip(after, after[1:]))
+    assert all(p.index == 0 for p in after)
+    # the D5-symmetric path: its lowest eigenvalues are a degenerate pair
+    assert all(abs(p.eigs[1] - p.eigs[0]) < 1e-6 * abs(p.eigs[1]) + 1e-9 for p in after)
+    assert after[0].lam - bp.lam < 0.01
+    assert abs(after[0].energy - bp.energy) < 50 * (after[0].lam - bp.lam)
 
 
 # ------------------------------------------------------------------ (e) paths that stop

@@ -130,6 +130,37 @@ class BorderedSolver:
         dz, ds_ = once(res, resl)
         return z + dz, s_ + ds_
 
+    def near_kernel(self, k, iters=3):
+        """An orthonormal basis (columns) of the span of K's ``k`` eigenvectors nearest zero:
+        subspace inverse iteration from the LU (``k + 2`` seeded start vectors, so that the
+        ``k``-th is set apart from the next), then a Rayleigh-Ritz step. Returns (the ``k``
+        Ritz values nearest zero, the basis (nd + nc, k)). Near a point where ``k``
+        eigenvalues are at zero together the rest are amplified ~1e4 times less per
+        iteration."""
+        V = np.random.default_rng(0).standard_normal((self.nd + self.nc, k + 2))
+        for _ in range(iters):
+            V = np.linalg.qr(np.column_stack([self.solve_K(v) for v in V.T]))[0]
+        KV = np.column_stack([self.K_matvec(v) for v in V.T])
+        T = V.T @ KV
+        ev, W = np.linalg.eigh(0.5 * (T + T.T))
+        near = np.argsort(np.abs(ev))[:k]
+        return ev[near], V @ W[:, near]
+
+    def solve_bordered(self, B, r):
+        """Solve [[K, B], [B^T, 0]] [z; s] = [r; 0] (``B`` (nd + nc, k), e.g. K's near kernel
+        from :meth:`near_kernel`, which makes the matrix regular where K is singular) by
+        block elimination, with one step of iterative refinement. Returns (z, s)."""
+        X = np.column_stack([self.solve_K(col) for col in B.T])
+        S = B.T @ X
+
+        def once(r, rl):
+            y = self.solve_K(r)
+            s_ = np.linalg.solve(S, B.T @ y - rl)
+            return y - X @ s_, s_
+        z, s_ = once(r, np.zeros(B.shape[1]))
+        dz, ds_ = once(r - (self.K_matvec(z) + B @ s_), -(B.T @ z))
+        return z + dz, s_ + ds_
+
     def det_sign(self):
         """Sign of ``det K`` from its banded LU: the signs of U's diagonal and the parity of the
         row interchanges."""

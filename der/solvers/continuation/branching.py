@@ -18,13 +18,25 @@ def other_tangent(cont, bp, sense):
     other branch's tangent; the latter is the kernel vector orthogonal to ``t``. With
     ``t_lam = 1`` (the other branch crosses ``lam`` transversally) it solves
     ``K z + psi sigma = -b``, ``t . z = -t_lam(bp)``, bordered by ``psi = (tq, 0)`` (the
-    null vector, for the missing range direction; ``sigma`` comes out ~0)."""
+    null vector, for the missing range direction; ``sigma`` comes out ~0).
+
+    At a double branch point (two eigenvalues at zero together, :func:`events.null_dim`) the
+    kernel of H is two-dimensional and ``t`` spans only part of it: the other branch (the
+    more symmetric path through the point) is then the solution of ``K z = -b`` orthogonal to
+    K's whole near kernel, computed from the LU (:meth:`BorderedSolver.near_kernel`) and
+    bordering the system instead of ``psi``."""
+    from der.solvers.continuation import events
+
     tq, tl = bp.tangent, bp.t_lam
     _, _, bs, ok, b, _, _ = cont._system(bp.state, bp.lam)
     nd = bs.nd
-    psi = np.concatenate([tq, np.zeros(bs.nc)])
-    c = np.concatenate([cont.w * tq, np.zeros(bs.nc)])
-    z, _ = bs.solve(psi, c, 0.0, -b, -tl)
+    k = events.null_dim(bp.eigs)
+    if k >= 2:
+        z, _ = bs.solve_bordered(bs.near_kernel(k)[1], -b)
+    else:
+        psi = np.concatenate([tq, np.zeros(bs.nc)])
+        c = np.concatenate([cont.w * tq, np.zeros(bs.nc)])
+        z, _ = bs.solve(psi, c, 0.0, -b, -tl)
     dq = z[:nd]
     if not np.all(np.isfinite(dq)):
         return None
@@ -47,18 +59,29 @@ def leave_turn(cont, bp, sense, ds):
     other branch, whose tangent comes out 40 degrees off). A trial whose corrector fails
     along it is then a Newton solve at the trial's ``lam`` (from ``bp`` moved along the
     tangent, or from ``bp`` itself), and the half chosen by such a trial is entered at the
-    trial's equilibrium, with its own tangent."""
+    trial's equilibrium, with its own tangent.
+
+    At a double branch point (:func:`events.null_dim`) the arriving branch reaches the more
+    symmetric path only to within its offset along the two-dimensional kernel (pentagon-I at
+    50 nodes per edge: the trial steps' correctors move ~0.0034 from the predictor, 4 ds at
+    ds = 8e-4), which no step's drift check passes; there the half chosen is always entered
+    at its trial's equilibrium, when the trial's tangent is within ``min_cos_leaving`` of the
+    predicted one (else the trial counts as failed)."""
     from der.solvers.continuation import events
 
     t = other_tangent(cont, bp, 1.0)
     if t is None:
         return None
+    double = events.null_dim(bp.eigs) >= 2
     best = None
     for sgn in (1.0, -1.0):
         ts = (sgn * t[0], sgn * t[1])
         pt, start = None, None
         if cont.stability_fn is not None:
             pt = events.sub(cont, bp, ts[0], ts[1], ds)
+            if double and pt is not None:
+                along = cont.w * pt.tangent @ ts[0] + pt.t_lam * ts[1]
+                pt = start = pt if along > StepControl.min_cos_leaving else None
             if pt is None:
                 pt = start = _trial_at_fixed_lam(cont, bp, ts, ds)
         idx = pt.index if pt is not None and pt.index is not None else math.inf

@@ -6,6 +6,11 @@
   branch passes through a pitchfork of a more symmetric branch, its tangent there being the
   null eigenvector and ``t_lam = 0``; going straight on it traces its own mirror image, which
   looks like a retrace in (lam, U)); labelled "branch", ``turning=True``;
+- ``t_lam`` changes sign where two (or more) eigenvalues are at zero together
+  (:func:`null_dim`), whatever ``det K`` does: a **double branch point**, the followed branch
+  arriving at a branch point of a more symmetric path where a degenerate pair of eigenvalues
+  (a symmetric ring's) goes through zero, e.g. pentagon-I's branch at 0.2398; labelled
+  "branch", ``turning=True`` too (not a fold: there the kernel is one-dimensional);
 - ``t_lam`` keeps its sign and the index changes: one **branch** point (a symmetry-breaking
   pitchfork) per eigenvalue that crosses zero, each located on its own monitor.
 
@@ -15,6 +20,24 @@ from __future__ import annotations
 
 import dataclasses
 import math
+
+import numpy as np
+
+NULL_GAP = 1e3   # the gap in magnitude that sets eigenvalues at zero apart from the rest
+
+
+def null_dim(eigs):
+    """How many of the lowest eigenvalues ``eigs`` are at zero together: the size of the
+    cluster nearest zero, set apart from the next eigenvalue by the largest ratio of
+    consecutive magnitudes when that ratio is at least :data:`NULL_GAP`; else (and without
+    eigenvalues) 1. pentagon-I's branch at 0.2398 (50 nodes per edge): ``[-7.5e-7, -1.7e-10,
+    0.0801, 0.0803]``, two; a simple branch point has one."""
+    if eigs is None or len(eigs) < 2:
+        return 1
+    a = np.sort(np.abs(np.asarray(eigs, float)))
+    ratio = a[1:] / np.maximum(a[:-1], np.finfo(float).tiny)
+    k = int(np.argmax(ratio))
+    return k + 1 if ratio[k] >= NULL_GAP else 1
 
 
 def between(cont, a, b, tq, tl, ds, depth=0, b_on_plane=True):
@@ -44,9 +67,11 @@ def between(cont, a, b, tq, tl, ds, depth=0, b_on_plane=True):
     if fold:
         r = refine(cont, a, tq, tl, ds, lambda pt: pt.t_lam, "fold", b=far)
         if r is not None:
-            if not parity:
+            if not parity or null_dim(r[1].eigs) >= 2:
                 # the index parity is unchanged (an index that differs by one here is one
-                # eigenvalue within the tolerance of zero, at the branch point itself)
+                # eigenvalue within the tolerance of zero, at the branch point itself), or two
+                # eigenvalues are at zero together (a double branch point: one of them may
+                # change sign, the other not)
                 r[1].event, r[1].turning = "branch", True
             out.append(r)
     elif known and cross:
