@@ -313,6 +313,38 @@ def test_branch_leaves_a_turning_branch_point_whose_other_tangent_is_rough():
     assert br.points[-1].lam == 2.0
 
 
+def test_other_tangent_solves_the_bifurcation_equation(monkeypatch):
+    """square-slots-45-45 at 20 nodes per edge, the followed branch's turning branch point near
+    0.18: the slots make the pitchfork asymmetric, so the other branch's tangent is not the
+    kernel vector orthogonal to the arriving one (that one is ~15 degrees off: cosine 0.964
+    with the tangent one step on at the scene's 50 nodes) but the root of the algebraic
+    bifurcation equation. Its cosine with the tangent of the point the branch leaves to
+    (one step on) is above 0.99; the arriving tangent is the other root."""
+    from der.solvers.continuation import branching
+    from der.solvers.paths import trace_parameter_path
+
+    seen = []
+    leave = branching.leave_turn
+
+    def spy(cont, bp, sense, ds):
+        seen.append((cont, bp, branching.other_tangent(cont, bp, 1.0)))
+        return leave(cont, bp, sense, ds)
+    monkeypatch.setattr(branching, "leave_turn", spy)
+    scene = der.load_scene(SCENES / "square-slots-45-45.toml", ["mesh.nodes_per_edge=20"])
+    ring = build_ring(scene)
+    br = trace_parameter_path(scene, ring, RodModel(ring), "curvature.out_of_plane", 0.0, 0.4,
+                              max_points=300, check_resolution=False)[1]
+    assert len(seen) == 1
+    cont, bp, t = seen[0]
+    i = next(i for i, p in enumerate(br.points) if p.turning)
+    assert br.points[i] is bp
+    nxt = br.points[i + 1]
+    w = cont.w
+    cos_next = w * t[0] @ nxt.tangent + t[1] * nxt.t_lam
+    assert cos_next > 0.99, cos_next
+    assert abs(w * t[0] @ bp.tangent + t[1] * bp.t_lam) < 0.9   # not the arriving branch
+
+
 def test_branch_leaves_a_turning_branch_point_where_the_other_tangent_fails():
     """square-inplane (continued in its out-of-plane curvature): the followed branch meets a
     turning branch point near 1.434 where the corrector fails beside the branch point, so the

@@ -15,10 +15,13 @@ def other_tangent(cont, bp, sense):
     ``sign(t_lam) = sense``, or None.
 
     There the extended Jacobian ``J = [K | b]`` has a two-dimensional kernel, ``t`` and the
-    other branch's tangent; the latter is the kernel vector orthogonal to ``t``. With
-    ``t_lam = 1`` (the other branch crosses ``lam`` transversally) it solves
-    ``K z + psi sigma = -b``, ``t . z = -t_lam(bp)``, bordered by ``psi = (tq, 0)`` (the
-    null vector, for the missing range direction; ``sigma`` comes out ~0).
+    other branch's tangent. A kernel vector ``t2`` beside ``t``, with ``t_lam = 1`` (the other
+    branch crosses ``lam`` transversally), solves ``K z + psi sigma = -b``, ``t . z =
+    -t_lam(bp)``, bordered by ``psi = (tq, 0)`` (the null vector, for the missing range
+    direction; ``sigma`` comes out ~0). The other branch's tangent is the combination of ``t``
+    and ``t2`` that solves the algebraic bifurcation equation (:func:`_bifurcation_tangent`):
+    ``t2`` itself only where the pitchfork is symmetric (on square-inplane at 1.4325 they are
+    41 degrees apart, and the trial steps along ``t2`` fail where the root's converge).
 
     At a double branch point (two eigenvalues at zero together, :func:`events.null_dim`) the
     kernel of H is two-dimensional and ``t`` spans only part of it: the other branch (the
@@ -41,8 +44,52 @@ def other_tangent(cont, bp, sense):
     if not np.all(np.isfinite(dq)):
         return None
     nrm = math.sqrt(cont.w * dq @ dq + 1.0)
+    t = (dq / nrm, 1.0 / nrm)
+    if k == 1:
+        t = _bifurcation_tangent(cont, bp, bs, t)
     s = 1.0 if sense >= 0 else -1.0
-    return s * dq / nrm, s / nrm
+    return s * t[0], s * t[1]
+
+
+def _bifurcation_tangent(cont, bp, bs, t2, h=1e-3):
+    """The tangent of the other branch through the simple branch point ``bp``: the root of the
+    algebraic bifurcation equation ``phi . g''[a t + b t2]^2 = 0`` (``phi`` K's null vector,
+    :meth:`BorderedSolver.near_kernel`; ``t`` the arriving branch's tangent, ``t2`` a kernel
+    vector of ``[K | b]`` beside it; ``g''`` the second derivative of the gradient in (q,
+    lam), by central second differences of ``g`` along each direction, ``h`` in the
+    arclength metric) that lies farther from ``t`` (the other root is ``t`` itself, to the
+    accuracy of ``bp``), as a unit tangent with ``t_lam > 0``; ``t2`` where the equation has
+    no real roots or the root does not cross ``lam`` (``|t_lam| < 0.01``)."""
+    w = cont.w
+    t1 = (bp.tangent, bp.t_lam)
+    phi = bs.near_kernel(1)[1][:bs.nd, 0]
+    g0 = cont.p.model_at(bp.lam).energy_grad(bp.state)[1]
+
+    def form(a, b):
+        tq, tl = a * t1[0] + b * t2[0], a * t1[1] + b * t2[1]
+
+        def g(e):
+            return cont.p.model_at(bp.lam + e * tl).energy_grad(bp.state.moved(e * tq))[1]
+        return phi @ (g(h) + g(-h) - 2 * g0) / (h * h)
+    A, C = form(1.0, 0.0), form(0.0, 1.0)
+    B = 0.5 * (form(1.0, 1.0) - A - C)
+    disc = B * B - A * C
+    if not (np.isfinite(disc) and disc >= 0):
+        return t2
+    r = -(B + math.copysign(math.sqrt(disc), B))
+    best = None
+    for a, b in ((r, A), (C, r)):  # the roots a / b of A a^2 + 2 B a b + C b^2 = 0
+        tq, tl = a * t1[0] + b * t2[0], a * t1[1] + b * t2[1]
+        nrm = math.sqrt(w * tq @ tq + tl * tl)
+        if nrm == 0:
+            continue
+        tq, tl = (tq / nrm, tl / nrm) if tl >= 0 else (-tq / nrm, -tl / nrm)
+        cos = abs(w * tq @ t1[0] + tl * t1[1])
+        if best is None or cos < best[0]:
+            best = (cos, tq, tl)
+    if best is None or best[2] < 0.01:
+        return t2
+    return best[1], best[2]
 
 
 def leave_turn(cont, bp, sense, ds):
