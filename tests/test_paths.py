@@ -294,12 +294,12 @@ def test_a_followed_branch_that_is_a_closed_loop_stops_after_one_turn():
 
 
 def test_branch_leaves_a_turning_branch_point_whose_other_tangent_is_rough():
-    """square-slots-45-45: the followed branch meets a turning branch point near 0.18. The other
-    branch's tangent there (other_tangent) is off by about 15 degrees (cosine 0.964-0.969 with
-    the tangents a step on, corrector drift 0.27-0.29 ds, whatever the step), which the normal
-    step checks (0.97, 0.25 ds) refused down to ds_min: the branch stopped 'step_too_small'.
-    The step that leaves such a point now allows 0.9 and 0.5 ds. Measured at 20 nodes per edge:
-    the branch reaches 2.0 in 136 points."""
+    """square-slots-45-45: the followed branch meets a turning branch point near 0.18, where
+    the kernel vector orthogonal to the arriving tangent is ~15 degrees off the other branch
+    (cosine 0.964-0.969 with the tangents a step on, which the normal step checks, 0.97 and
+    0.25 ds, refuse down to ds_min); the step that leaves such a point allows 0.9 and 0.5 ds,
+    and other_tangent gives the bifurcation equation's root. Measured at 20 nodes per edge:
+    the branch reaches 2.0."""
     scene = der.load_scene(SCENES / "square-slots-45-45.toml", ["mesh.nodes_per_edge=20"])
     ring = build_ring(scene)
     from der.solvers.paths import trace_parameter_path

@@ -69,9 +69,10 @@ class StepControl:
     ``slow``, else scaled by ``shrink``. A step is accepted when the new tangent is within
     ``min_cos`` (cosine) of the last and the corrector moved at most ``max_drift`` ds from the
     predictor; the step that leaves a turning branch point along the other branch, whose
-    tangent is known only roughly (on square-slots-45-45: cosine 0.964-0.969 with the tangents
-    a step on, and a drift of 0.27-0.29 ds, whatever the step), gets ``min_cos_leaving`` and
-    ``max_drift_leaving``."""
+    tangent is only as good as the located point (regula falsi stops short of a branch point
+    where the corrector fails beside it), gets ``min_cos_leaving`` and ``max_drift_leaving``
+    (the shipped scenes' paths from 0 to 2 leave with cosines 0.9956-0.9997 to the tangent a
+    step on)."""
 
     ds: float = 0.02
     ds_min: float = 1e-5

@@ -389,9 +389,11 @@ class Continuation:
         """After the step failed down to ``ds_min``: first-order steps of growing length (from
         ``ds / 100`` to ``ds``), each with the usual checks. The corrector fails beside a
         singular point the path runs into, e.g. a branch point reached along a branch that
-        bifurcates there (``t_lam`` -> 0 with one eigenvalue ~ ``t_lam^2``: pentagon-I's branch
-        at 0.2405), where halving the step only brings the next point nearer to it; a step
-        that lands beyond it converges. Returns what :meth:`_predict_correct` does, or None."""
+        bifurcates there (``t_lam`` -> 0 with one eigenvalue ~ ``t_lam^2``) that is not taken
+        as a turning or double branch point (a path without stability, or without
+        ``switch_at_turns``), where halving the step only brings the next point nearer to it;
+        a step that lands beyond it converges. (No shipped scene's path from 0 to 2 at its own
+        mesh needs it.) Returns what :meth:`_predict_correct` does, or None."""
         import dataclasses
 
         for f in (0.01, 0.03, 0.1, 0.3, 1.0):
