@@ -394,7 +394,10 @@ def test_branch_leaves_a_double_branch_point_along_the_symmetric_path():
     orthogonal to K's near kernel) gives index 0 one way and 2 the other a trial step on, and
     the branch goes on along the stable half. Measured to 0.5: 'completed', one turning branch
     point at 0.239816, index 0 from there with the lowest pair equal (0.0003 at 0.2405,
-    growing)."""
+    growing). Round-off decides whether a step passes the turn of t_lam (the rigid modes' basis
+    from a QR does) or the branch runs into the point head on (from their Gram matrix: 0.2398154,
+    eigenvalues -1.2e-7 and -1.5e-11, and every step beyond fails); then the point the steps
+    fail from is the turning branch point (Continuation._leave_double_point). Both pass."""
     scene = der.load_scene(SCENES / "pentagon-I.toml")
     ring = build_ring(scene)
     from der.solvers.continuation.events import null_dim

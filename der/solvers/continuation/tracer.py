@@ -283,7 +283,11 @@ class Continuation:
         if leaving:
             walk.curv = None  # no curvature known when leaving a turning branch point
         prev, walk.base = (walk.base if leaving else walk.pts[-1]), None
+        ds0 = walk.ds
         found = self._predict_correct(walk, prev, steps, leaving)
+        if found is None and not leaving and switch_at_turns and detect \
+                and self._leave_double_point(walk, prev, ds0, progress):
+            return True
         if found is None and not leaving:
             found = self._jump(walk, prev, steps)
         if found is None:
@@ -314,6 +318,25 @@ class Continuation:
         walk.ds = steps.next_ds(walk.ds, res[2])
         if progress is not None:
             progress(pt)
+        return True
+
+    def _leave_double_point(self, walk, prev, ds, progress):
+        """After the step failed down to ``ds_min`` from ``prev``: if ``prev`` is itself a
+        double branch point (two eigenvalues at zero together, :func:`events.null_dim`), the
+        step ran into it head on, before any step could pass its turn of ``t_lam`` (which
+        round-off decides: pentagon-I's branch reached 0.2398154 with eigenvalues -1.2e-7 and
+        -1.5e-11 and no turn seen): mark it a turning branch point and leave it as one, with
+        the step ``ds`` that was tried first (not the failed ones' ``ds_min``)."""
+        import dataclasses
+
+        if prev.eigs is None or events.null_dim(prev.eigs) < 2 or prev.turning:
+            return False
+        turn = dataclasses.replace(prev, event="branch", turning=True)
+        walk.ds = ds
+        if not self._leave_turning_point(walk, [turn], (walk.tq, walk.tl), progress):
+            return False
+        i = next(k for k in range(len(walk.pts) - 1, -1, -1) if walk.pts[k] is prev)
+        walk.pts[i] = turn
         return True
 
     def _leave_turning_point(self, walk, ev, nt, progress):
