@@ -65,6 +65,7 @@ def relax_scene(scene, ring=None, model=None, start=None):
     elif model is None:
         model = model_of(scene, ring)
     spec = scene.relax
+    _load_kernels(ring, model)
     t0 = time.perf_counter()
     if start is not None:
         result = relax(model, start, tol=spec.tol, max_iter=spec.max_iter, homotopy=())
@@ -109,6 +110,36 @@ def relax_scene(scene, ring=None, model=None, start=None):
     result.levels = log
     result.wall_time_s = time.perf_counter() - t0
     return ring, model, result
+
+
+_KERNELS_LOADED = False
+
+
+def _load_kernels(ring, model):
+    """Once a process: call the compiled kernels a relaxation uses (frames, energy, gradient
+    and Hessian, the band's scatter and product, the retraction) on the flat ring, and find the
+    BLAS libraries to hold to one thread, so that numba's loading of the kernels from its cache
+    (5-15 ms each in a fresh process) and the library search (~45 ms, imports included) are not
+    counted in ``result.wall_time_s``, which then times the solve. The same arrays' types as
+    the solve's, so no other specialisation is compiled."""
+    global _KERNELS_LOADED
+    if _KERNELS_LOADED:
+        return
+    from der.linalg import single_thread
+    from der.solvers.start import flat_state
+
+    single_thread()
+    if model.contact is not None:  # the rod's kernels only (the barrier's load in the solve)
+        from der.model.rod import RodModel
+
+        model = RodModel(ring)
+    s = flat_state(ring)
+    model.energy_grad(s)
+    _, _, hv, hs = model.local_hessians(s)
+    ab, lay = model.hessian(s, hv, hs)
+    lay.quad(ab, np.zeros(4 * s.n))
+    s.retracted(np.zeros(4 * s.n)).directors()
+    _KERNELS_LOADED = True
 
 
 def _coarse_values(scene, m, mc):
