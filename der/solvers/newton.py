@@ -258,11 +258,14 @@ def _newton(model, s, tol, max_iter, escape_saddles, deadline, chord_steps=4) ->
         w.it += 1
         step = _damped_step(model, w, ab, lay, W, pinned, modes, gn, chord_steps)
         if step is None:
-            if gn < 10 * max(tol, floor):
+            if gn < 10 * max(tol, floor):  # stationary to round-off: a minimum, or a saddle
                 used = 10 * max(tol, floor)
-                return w.result(True, "converged", f"gradient {gn:.2e} at the round-off floor: "
-                                f"no step lowers it further (tol {tol:.1e} loosened to "
-                                f"{used:.1e})", gn, used)
+                done = _stationary(model, w, gn, floor, pinned, escape_saddles, loosened=(
+                    used, f"gradient {gn:.2e} at the round-off floor: no step lowers it "
+                    f"further (tol {tol:.1e} loosened to {used:.1e})"))
+                if done is not None:
+                    return done
+                continue
             return w.result(False, "stalled", f"no acceptable step (gradient {gn:.2e})", gn)
         s2, E2, g2, rho = step
         w.hist.append((w.E, gn, w.lam, rho))
@@ -276,18 +279,22 @@ def _newton(model, s, tol, max_iter, escape_saddles, deadline, chord_steps=4) ->
     return w.result(False, "max_iter", f"{max_iter} iterations, gradient {gn:.2e}", gn)
 
 
-def _stationary(model, w, gn, floor, pinned, escape_saddles):
-    """At a point that meets the gradient test: the result if it is a minimum (or saddles are
-    not escaped), else step off the saddle along its unstable mode (None: iterate on)."""
+def _stationary(model, w, gn, floor, pinned, escape_saddles, loosened=None):
+    """At a point that meets the gradient test (or, ``loosened`` = (tolerance, message), one
+    where no step lowers a gradient already at the round-off floor): the result if it is a
+    minimum (or saddles are not escaped), else step off the saddle along its unstable mode
+    (None: iterate on)."""
     try:  # a minimum? Cholesky with a shift that only lifts the rigid-body modes
         factor(pinned, 0.0, max_tries=1)
         minimum = True
     except LinAlgError:
         minimum = False
     used = w.tol if gn < w.tol else floor
+    if loosened is not None:
+        used = loosened[0]
     if minimum or not escape_saddles:
-        msg = _converged_msg(gn, w.tol, used, w.last_step, floor) + (
-            "" if minimum else " (not a minimum)")
+        msg = (_converged_msg(gn, w.tol, used, w.last_step, floor) if loosened is None
+               else loosened[1]) + ("" if minimum else " (not a minimum)")
         return w.result(True, "converged", msg, gn, used)
     lam_min, v = lowest_mode(model, w.s)
     if lam_min is None:
@@ -295,8 +302,8 @@ def _stationary(model, w, gn, floor, pinned, escape_saddles):
                         f"mode could not be computed: {v}", gn, used)
     w.escapes += 1
     if lam_min >= 0 or w.escapes > 20:
-        return w.result(True, "converged", _converged_msg(gn, w.tol, used, w.last_step, floor),
-                        gn, used)
+        return w.result(True, "converged", _converged_msg(gn, w.tol, used, w.last_step, floor)
+                        if loosened is None else loosened[1], gn, used)
     w.s, w.E, w.g = _escape(model, w.s, w.E, v)
     w.lam = 0.0
     w.last_step, w.at_floor = np.inf, 0
