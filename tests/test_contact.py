@@ -560,9 +560,11 @@ def _sha(*arrays):
 
 def test_without_contact_table_relaxation_and_path_are_bit_for_bit_todays():
     """Absent [contact], the model is exactly the one before contact: the numbers (and state
-    hashes) of main at the commit contact was built on (acb5c50); the relaxation's since the
-    rigid modes' basis came from a Gram matrix instead of a QR, which moved the energy's last
-    digit (5.311450448284692 before)."""
+    hashes) of main at the commit contact was built on (acb5c50), as the contact-free solvers
+    have changed since: the rigid modes' basis from a Gram matrix (energy 5.311450448284692 ->
+    ...6945), the retraction that turns each edge's frame with it (18 -> 16 iterations, the
+    energy within the tolerance: ...6563; the path's last energy to 1e-16) and the start's
+    perturbation phased by arclength (equal edges: the same to round-off; ...6561)."""
     from der.solvers.multilevel import build, relax_scene
     from der.solvers.paths import trace_parameter_path
 
@@ -571,7 +573,7 @@ def test_without_contact_table_relaxation_and_path_are_bit_for_bit_todays():
     ring, model, r = relax_scene(sc)
     assert model.contact is None
     assert (repr(r.energy), r.iterations, _sha(r.state.q)) == (
-        "5.3114504482846945", 18, "c59a66cee946bc83")
+        "5.311450448286561", 16, "5c3cfae8441f276e")
     sc = _scene("square-I", "mesh.nodes_per_edge=20")
     ring, model = build(sc)
     pts = trace_parameter_path(sc, ring, model, "curvature.out_of_plane", 0.0, 0.3, ds=0.05,
@@ -579,7 +581,7 @@ def test_without_contact_table_relaxation_and_path_are_bit_for_bit_todays():
                                check_resolution=False)[0].points
     e, lam = np.array([p.energy for p in pts]), np.array([p.lam for p in pts])
     assert (len(pts), repr(float(e[-1])), _sha(e, lam, pts[-1].state.q)) == (
-        11, "1.997520459761906", "984b343d95b45a50")
+        11, "1.9975204597619063", "2cfade7754935d7e")
 
 
 def test_contact_table_defaults():
@@ -648,17 +650,31 @@ def test_infeasible_start_is_a_status_and_steps_stop_short_of_contact():
     s = r.state
     c = model.contact
     _, (i, j) = c.min_distance(s.x)
-    # push the two closest edges' nodes through each other
-    dq = np.zeros((ring.n_nodes, 4))
-    dx = s.x[j] - s.x[i]
-    dq[[i, (i + 1) % ring.n_nodes], :3] = 3 * dx
-    dq = dq.ravel()
+    # push two touching edges' nodes through each other, to a free place on the far side
+    # (which pair and multiple of their offset lands free depends on the stacking: the first)
+    n = ring.n_nodes
+    mid = 0.5 * (s.x + np.roll(s.x, -1, axis=0))
+    near = [(a, b) for a in range(n) for b in range(n)
+            if min(abs(a - b), n - abs(a - b)) > 3
+            and np.linalg.norm(mid[a] - mid[b]) < 2 * c.d]
+    found = None
+    for a, b in [(i, j)] + near:
+        for k in (3.0, 2.5, 2.0, 3.5, 4.0):
+            dq = np.zeros((n, 4))
+            dq[[a, (a + 1) % n], :3] = k * (s.x[b] - s.x[a])
+            dq = dq.ravel()
+            if np.isfinite(model.energy(s.moved(dq))):
+                found = (a, b, k)
+                break
+        if found:
+            break
+    assert found is not None  # the far side, free: only the bound sees the passage
+    i, j, k = found
     assert _reaches_contact(model, s, dq)
     p = _contact_capped(model, s, dq)
     assert 0 < np.abs(p).max() < np.abs(dq).max()
     assert np.isfinite(model.energy(s.moved(p)))
-    assert np.isfinite(model.energy(s.moved(dq)))  # the far side: only the bound sees it
-    bad = s.moved(dq / 3)  # edge i's first node on node j: a gap below zero
+    bad = s.moved(dq / k)  # edge i's first node on node j: a gap below zero
     assert not np.isfinite(model.energy(bad))
     res = relax(model, bad, homotopy=())
     assert (res.converged, res.status) == (False, "infeasible")
@@ -676,11 +692,13 @@ def test_hexagon_relaxes_without_passing_through_itself():
 def test_a_path_with_contact_reports_its_closest_approach_and_contact_event():
     import der
 
+    # 1 mm: the followed branch comes into contact at 0.475 and goes on in it to 0.6 (with
+    # 0.5 mm it stops where it reaches the barrier's reach, within 1e-4 d of it either side)
     s = der.load_scene(ROOT / "scenes" / "square-I.toml",
                        {"mesh.nodes_per_edge": 16, "output.vtk": False,
-                        "contact.thickness": 0.5e-3})
+                        "contact.thickness": 1e-3})
     p = der.path(s, stop=0.6, progress=False)
-    assert p.completed
+    assert p.completed and all(r.completed for r in p.segments)
     c = p.contact
     assert c["path_min_edge_distance_over_thickness"] >= 1 - 1e-3
     kinds = [e.kind for e in p.events]

@@ -219,15 +219,51 @@ def test_retraction_kernel_matches_its_numpy_twin_and_keeps_lengths():
     s = np.linspace(0, 2 * np.pi, n, endpoint=False)
     x = np.c_[np.cos(s), np.sin(s), 0.2 * np.sin(3 * s)]
     le0 = np.linalg.norm(np.roll(x, -1, 0) - x, axis=1)
+    theta = rng.standard_normal(n)
+    e0 = np.roll(x, -1, 0) - x
+    u = np.cross(e0, [0.0, 0.0, 1.0])
+    u /= np.linalg.norm(u, axis=1)[:, None]
     errs = []
     for h in (1e-2, 5e-3, 2.5e-3):
         dx = h * rng.standard_normal((n, 3))
+        dth = h * rng.standard_normal(n)
         # keep the lengths to first order: remove each edge's stretch from the increment
-        a = K.retract_positions(x, dx)
-        assert np.abs(a - R.retract_positions(x, dx)).max() < 1e-13
+        a, d1 = K.retract_positions(x, dx, dth, theta, u)
+        ar, d1r = R.retract_positions(x, dx, dth, theta, u)
+        assert np.abs(a - ar).max() < 1e-13 and np.abs(d1 - d1r).max() < 1e-13
         le = np.linalg.norm(np.roll(a, -1, 0) - a, axis=1)
         e = np.roll(x, -1, 0) - x
         stretch = np.einsum("ij,ij->i", np.roll(dx, -1, 0) - dx, e / le0[:, None])
         errs.append(np.abs(le - le0 - stretch).max())
     slope = np.polyfit(np.log([1e-2, 5e-3, 2.5e-3]), np.log(errs), 1)[0]
     assert slope > 2.5, (errs, slope)
+
+
+def test_retraction_moves_a_rigid_motion_rigidly():
+    """``RodState.retracted`` of a rigid rotation (dx = w x (x - c), dtheta_j = w . t_j) changes
+    no strain at any angle (the positions are the rotation's, node 0 moved by its dx), on a
+    rounded-corner ring (short stiff corner edges) and with rigid
+    joints: the energy stays the same to round-off (it rose by 0.8 G J / L at 0.35 rad on the
+    rounded square when the twist increment was added after transporting the frame)."""
+    from pathlib import Path
+
+    from scipy.spatial.transform import Rotation
+
+    import der
+    from der.solvers.multilevel import relax_scene
+
+    for sets in ({}, {"ring.corners": "rounded", "ring.corner_radius": 0.002,
+                      "mesh.nodes_per_corner": 2}):
+        sc = der.load_scene(Path(__file__).resolve().parents[1] / "scenes" / "square-I.toml")
+        sc = sc.with_values({"mesh.nodes_per_edge": 12, **sets}, check_mesh=False)
+        _, model, r = relax_scene(sc)
+        s = r.state
+        _, _, t, _ = s.directors()
+        c = s.x.mean(0)
+        for axis in np.eye(3):
+            w = 0.35 * axis
+            dq = np.column_stack([np.cross(w, s.x - c), t @ w]).ravel()
+            s2 = s.retracted(dq)
+            assert abs(model.energy(s2) - r.energy) < 1e-12 * abs(r.energy)
+            rot = Rotation.from_rotvec(w).as_matrix()  # the rotation, node 0 moved by dx_0
+            assert np.abs((s2.x - s2.x[0]) - (s.x - s.x[0]) @ rot.T).max() < 1e-12

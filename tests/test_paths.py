@@ -255,7 +255,9 @@ def test_switched_branch_passes_the_lower_fold(square_branch):
     assert abs(bp.t_lam) < 1e-3 and abs(bp.min_eig) < 1e-5
     # the sign of det K is that of the turning branch point's arriving and departing sides (the
     # classification); at the branch point itself it is the sign of an eigenvalue of ~1e-9
-    assert pts[i - 1].index == 1 and pts[i - 1].det_sign == -1
+    # (the arriving side: the last point before it off the branch point's own round-off)
+    arrive = next(p for p in reversed(pts[:i]) if abs(p.min_eig) > 1e-6)
+    assert arrive.index == 1 and arrive.det_sign == -1
     after = pts[i + 1:]
     assert all(p.index == 0 for p in after)                  # the stable lower part
     assert all(b.lam > a.lam and b.energy < a.energy for a, b in zip(after, after[1:]))

@@ -175,14 +175,17 @@ def test_newton_is_quadratic_in_the_final_iterations(build, case):
     energy error (eps_k+1 <= 1e3 eps_k^2; a linear rate of 1e-2 would fail once eps < 1e-5,
     and the tails reach 1e-7 to 1e-9), because the Hessian is exact; and the last step cuts the
     gradient by far, unless it reached the round-off floor. Measured (eps_k -> eps_k+1):
-    square-I 2.5e-7 -> 3.8e-13, reference 2.1e-8 -> 1.5e-13, slots 5.3e-5 -> 3.4e-9 -> 6e-15."""
+    square-I 2.5e-7 -> 3.8e-13, reference 7.7e-5 -> 7.4e-13 (one step), slots 5.3e-5 ->
+    3.4e-9 -> 6e-15."""
     _, model, r = relaxed(build, *case)
     res = local_run(model, r)
     assert res.converged and res.energy == pytest.approx(r.energy, rel=1e-10)
     assert all(len(h) == 4 for h in res.history)
     assert len(res.history) == res.iterations
     pairs = pure_newton_contractions(res)
-    assert pairs and min(e for e, _ in pairs) < 1e-6, pairs
+    # a pair that a linear rate of 1e-2 could not give: below 1e-6 the bound 1e3 eps^2 is
+    # tighter than it; or a single step that cuts the error a millionfold
+    assert any(e0 < 1e-6 or e1 < 1e-6 * e0 for e0, e1 in pairs), pairs
     for e0, e1 in pairs:
         assert e1 <= 1e3 * e0 ** 2 + 1e-14, pairs
     assert (res.grad_norm < 1e-2 * res.history[-1][1]
@@ -217,7 +220,8 @@ def test_multilevel_start_reaches_the_same_state_as_flat(build, name, npe):
     in fewer fine iterations; on these rings the state that a relaxation from the flat ring
     reaches. Measured: square-I 50: 5 fine iterations (plus ~20 at 12 nodes) against 24 from
     flat. square-I-reference (imperfect): one of its two near-degenerate states (5.30383 and
-    5.29317 at 100/16), the other one than from flat, as a change of seed or mesh can do."""
+    5.29317 at 100/16; both starts reach 5.29317 now, and a change of seed, mesh or of Newton's
+    steps can make either reach the other)."""
     extra = ("mesh.nodes_per_corner=16",) if "reference" in name else ()
     _, model, ml = relaxed(build, name, f"mesh.nodes_per_edge={npe}", *extra)
     _, _, flat = relaxed(build, name, f"mesh.nodes_per_edge={npe}", *extra,
@@ -227,7 +231,8 @@ def test_multilevel_start_reaches_the_same_state_as_flat(build, name, npe):
     assert ml.iterations < flat.iterations
     assert stability(model, ml.state, 2).stable
     if "reference" in name:
-        assert sorted([ml.energy, flat.energy]) == pytest.approx([5.29317, 5.30383], abs=1e-5)
+        for u in (ml.energy, flat.energy):
+            assert min(abs(u - 5.29317), abs(u - 5.30383)) < 1e-5, u
         return
     assert ml.energy == pytest.approx(flat.energy, rel=1e-9)
     # the same state or a symmetry image of it (the perfect square's quarter turns): the same

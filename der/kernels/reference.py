@@ -69,18 +69,22 @@ def energy(q, u_src, t_src, mref_src, lbar, kbar, mbar, S, ea):
     return es.sum() + eb.sum()
 
 
-def retract_positions(x, dx):
+def retract_positions(x, dx, dth, theta, u):
     """Numpy twin of :func:`der.kernels.rod.retract_positions`."""
     e = np.roll(x, -1, axis=0) - x
     le = np.linalg.norm(e, axis=1)
     t = e / le[:, None]
+    d1 = np.cos(theta)[:, None] * u + np.sin(theta)[:, None] * np.cross(t, u)
     de = np.roll(dx, -1, axis=0) - dx
     a = np.einsum("ij,ij->i", de, t)
-    w = np.cross(t, de) / le[:, None]
+    w = np.cross(t, de) / le[:, None] + dth[:, None] * t
     th = np.linalg.norm(w, axis=1)
     k = w / np.maximum(th, 1e-300)[:, None]
     c, s = np.cos(th)[:, None], np.sin(th)[:, None]
-    tn = c * t + s * np.cross(k, t) + (1 - c) * np.einsum("ij,ij->i", k, t)[:, None] * k
+
+    def turned(v):
+        return c * v + s * np.cross(k, v) + (1 - c) * np.einsum("ij,ij->i", k, v)[:, None] * k
+    tn = turned(t)
     en = (le + a)[:, None] * tn
     gap = en.sum(0)
     P = np.eye(3)[None] - tn[:, :, None] * tn[:, None, :]
@@ -89,7 +93,7 @@ def retract_positions(x, dx):
     out = np.empty_like(x)
     out[0] = x[0] + dx[0]
     out[1:] = out[0] + np.cumsum(en[:-1], axis=0)
-    return out
+    return out, turned(d1)
 
 
 # ---------------------------------------------------------------- self-contact (kernels.contact)

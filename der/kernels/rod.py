@@ -424,29 +424,38 @@ def _solve3(A, b):
 
 
 @njit(cache=True)
-def retract_positions(x, dx):
-    """Node positions after the increment ``dx`` (N, 3) read as a stretch plus a rotation of
-    each edge (see ``RodState.retracted``; numpy twin: ``reference.retract_positions``)."""
+def retract_positions(x, dx, dth, theta, u):
+    """Node positions after the increment ``dx`` (N, 3), twist increments ``dth`` (N,), read as a
+    stretch plus a rotation of each edge by ``w_j = t_j x de_j / |e_j| + dth_j t_j``, and each
+    edge's material director ``d1`` (from ``theta``, ``u``) turned by the same rotation (see
+    ``RodState.retracted``; numpy twin: ``reference.retract_positions``). Returns (positions
+    (N, 3), turned directors (N, 3))."""
     n = x.shape[0]
     en = np.empty((n, 3))
+    d1n = np.empty((n, 3))
     Psum = np.zeros((3, 3))
     gap = (0.0, 0.0, 0.0)
     for j in range(n):
         jn = (j + 1) % n
         t, le = _edge(x, j, n)
+        uj = _row(u, j)
+        d1 = _axpy(np.cos(theta[j]), uj, _mul(np.sin(theta[j]), _cross(t, uj)))
         de = (dx[jn, 0] - dx[j, 0], dx[jn, 1] - dx[j, 1], dx[jn, 2] - dx[j, 2])
         a = _dot(de, t)
-        w = _mul(1.0 / le, _cross(t, de))
+        w = _axpy(dth[j], t, _mul(1.0 / le, _cross(t, de)))
         th = np.sqrt(_dot(w, w))
         if th > 0.0:
             k = _mul(1.0 / th, w)
             c = np.cos(th)
             s = np.sin(th)
             tn = _axpy(c, t, _axpy(s, _cross(k, t), _mul((1.0 - c) * _dot(k, t), k)))
+            dn = _axpy(c, d1, _axpy(s, _cross(k, d1), _mul((1.0 - c) * _dot(k, d1), k)))
         else:
             tn = t
+            dn = d1
         ej = _mul(le + a, tn)
         _put(en, j, ej)
+        _put(d1n, j, dn)
         gap = _add(gap, ej)
         for p in range(3):
             for q in range(3):
@@ -459,4 +468,4 @@ def retract_positions(x, dx):
         tn = _mul(1.0 / np.sqrt(_dot(ej, ej)), ej)
         corr = _axpy(-_dot(tn, lam), tn, lam)
         _put(out, j + 1, _add(_row(out, j), _sub(ej, corr)))
-    return out
+    return out, d1n

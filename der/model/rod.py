@@ -70,16 +70,30 @@ class RodState:
         """The state reached from this one by ``dq``, moving edges by rotation.
 
         The node increments of ``dq`` are read as a stretch along each edge plus a rotation
-        ``w_j = t_j x de_j / |e_j|``; each edge is rotated by ``w_j`` exactly, so that a step
-        across a curved inextensible valley does not stretch edges at second order as the
-        straight step ``q + dq`` does. The loop's closure gap (second order in the step) is
-        spread over the edges normal to them (least squares), so lengths stay right to third
-        order. ``retracted(dq) = moved(dq) + O(|dq|^2)``: Newton keeps its quadratic rate.
+        ``w_j = t_j x de_j / |e_j| + dtheta_j t_j`` (its bending part from the nodes, its part
+        along the edge from the twist increment); each edge, with its material frame, is
+        rotated by ``w_j`` exactly, so that a step across a curved inextensible valley does not
+        stretch edges at second order as the straight step ``q + dq`` does, and a rigid motion
+        (``dx = w x x``, ``dtheta_j = w . t_j``) moves every edge and frame rigidly: it changes
+        no strain at any angle (adding ``dtheta`` to the angle after transporting the frame
+        instead leaves a twist and curvature error ~ angle^2, worst in short stiff edges: a
+        rotation of 0.35 rad raised a rounded-corner square's energy by 0.8 G J / L). The
+        loop's closure gap (second order in the step) is spread over the edges normal to them
+        (least squares), so lengths stay right to third order. ``retracted(dq) = moved(dq) +
+        O(|dq|^2)``: Newton keeps its quadratic rate.
         """
         d = dq.reshape(self.n, 4)
-        x = K.retract_positions(self.x, np.ascontiguousarray(d[:, :3]))
-        theta = self.theta + d[:, 3]
+        dth = np.ascontiguousarray(d[:, 3])
+        x, d1 = K.retract_positions(self.x, np.ascontiguousarray(d[:, :3]), dth, self.theta,
+                                    self.u)
         u, tt, mref = K.transport_frames(x, self.u, self.t, self.mref)
+        # the twist angle that puts the material director where the edge's rotation took it
+        # (theta + dth to first order; exactly so for a rigid motion, whose second-order frame
+        # error in a plain sum is ~ angle^2, large in short stiff edges: rounded corners)
+        guess = self.theta + dth
+        a = np.arctan2(np.einsum("ij,ij->i", d1, np.cross(tt, u)),
+                       np.einsum("ij,ij->i", d1, u))
+        theta = guess + (a - guess + np.pi) % (2 * np.pi) - np.pi
         return RodState(x, np.ascontiguousarray(theta), u, tt, mref)
 
     def rotated(self, R, center=None) -> "RodState":

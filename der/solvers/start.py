@@ -1,10 +1,13 @@
 """Starting states: the flat assembled ring, and the same with a seeded symmetry-breaking push.
 
 The perturbation is smooth and reproducible: node heights ``z`` (out of the ring's plane) and
-in-plane offsets are sums of the first four Fourier modes around the ring, with coefficients
-drawn from ``numpy.random.default_rng(seed)`` and scaled so that the largest displacement is
-``amplitude`` (in units of L). A flat ring is symmetric; without such a push a minimiser stays in
-the symmetric subspace and may converge to a symmetric saddle.
+in-plane offsets are sums of the first four Fourier modes of the rest arclength around the
+ring, with coefficients drawn from ``numpy.random.default_rng(seed)`` and scaled so that the
+largest displacement is ``amplitude`` (in units of L). In arclength, not node index, so that a
+rounded corner's short edges get the same smooth push as the straight parts (in node index
+their slope was l_edge / l_corner times steeper: a rough start at the corners). A flat ring
+is symmetric; without such a push a minimiser stays in the symmetric subspace and may
+converge to a symmetric saddle.
 """
 from __future__ import annotations
 
@@ -17,10 +20,15 @@ def flat_state(ring) -> RodState:
     return RodState.from_positions(ring.x0, ring.d1_0)
 
 
-def perturbation(n_nodes, seed=0, amplitude=1e-3, modes=4) -> np.ndarray:
-    """The seeded smooth perturbation as a dof increment (4N,)."""
+def perturbation(n_nodes, seed=0, amplitude=1e-3, modes=4, lengths=None) -> np.ndarray:
+    """The seeded smooth perturbation as a dof increment (4N,); ``lengths`` (N,), the rest
+    edge lengths (edge i from node i to i + 1), set the modes' phase by arclength (equal
+    lengths if None)."""
     rng = np.random.default_rng(seed)
-    ph = 2 * np.pi * np.arange(n_nodes) / n_nodes
+    if lengths is None:
+        ph = 2 * np.pi * np.arange(n_nodes) / n_nodes
+    else:
+        ph = 2 * np.pi * np.concatenate([[0.0], np.cumsum(lengths)[:-1]]) / np.sum(lengths)
     dx = np.zeros((n_nodes, 3))
     for axis, weight in ((2, 1.0), (0, 0.1), (1, 0.1)):
         for k in range(1, modes + 1):
@@ -33,7 +41,8 @@ def perturbation(n_nodes, seed=0, amplitude=1e-3, modes=4) -> np.ndarray:
 
 
 def perturbed_state(ring, seed=0, amplitude=1e-3) -> RodState:
-    return flat_state(ring).moved(perturbation(ring.n_nodes, seed, amplitude))
+    return flat_state(ring).moved(perturbation(ring.n_nodes, seed, amplitude,
+                                               lengths=ring.lbar))
 
 
 def _node_tangents(state, joints):
