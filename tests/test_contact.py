@@ -564,7 +564,7 @@ def test_without_contact_table_relaxation_and_path_are_bit_for_bit_todays():
     have changed since: the rigid modes' basis from a Gram matrix (energy 5.311450448284692 ->
     ...6945), the retraction that turns each edge's frame with it (18 -> 16 iterations, the
     energy within the tolerance: ...6563; the path's last energy to 1e-16) and the start's
-    perturbation phased by arclength (equal edges: the same to round-off; ...6561)."""
+    perturbation phased by arclength (equal edges: the same to round-off; ...6562)."""
     from der.solvers.multilevel import build, relax_scene
     from der.solvers.paths import trace_parameter_path
 
@@ -573,7 +573,7 @@ def test_without_contact_table_relaxation_and_path_are_bit_for_bit_todays():
     ring, model, r = relax_scene(sc)
     assert model.contact is None
     assert (repr(r.energy), r.iterations, _sha(r.state.q)) == (
-        "5.311450448286561", 16, "5c3cfae8441f276e")
+        "5.311450448286562", 16, "6acba66d4cf32b70")
     sc = _scene("square-I", "mesh.nodes_per_edge=20")
     ring, model = build(sc)
     pts = trace_parameter_path(sc, ring, model, "curvature.out_of_plane", 0.0, 0.3, ds=0.05,
@@ -581,7 +581,7 @@ def test_without_contact_table_relaxation_and_path_are_bit_for_bit_todays():
                                check_resolution=False)[0].points
     e, lam = np.array([p.energy for p in pts]), np.array([p.lam for p in pts])
     assert (len(pts), repr(float(e[-1])), _sha(e, lam, pts[-1].state.q)) == (
-        11, "1.9975204597619063", "2cfade7754935d7e")
+        11, "1.9975204597619058", "3efbbcb18cecfbeb")
 
 
 def test_contact_table_defaults():

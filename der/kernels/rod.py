@@ -469,3 +469,24 @@ def retract_positions(x, dx, dth, theta, u):
         corr = _axpy(-_dot(tn, lam), tn, lam)
         _put(out, j + 1, _add(_row(out, j), _sub(ej, corr)))
     return out, d1n
+
+
+@njit(cache=True)
+def retract_state(x, dx, dth, theta, u, t, mref):
+    """The state after the increment (``dx``, ``dth``) (see ``RodState.retracted``): node
+    positions and turned directors from :func:`retract_positions`, reference frames transported
+    to the new tangents (:func:`transport_frames`), and the twist angles that put the material
+    directors where the edges' rotations took them, on the branch nearest ``theta + dth``.
+    Returns (x, theta, u, t, mref)."""
+    xn, d1 = retract_positions(x, dx, dth, theta, u)
+    un, tn, mn = transport_frames(xn, u, t, mref)
+    n = x.shape[0]
+    th = np.empty(n)
+    for j in range(n):
+        uj = _row(un, j)
+        dj = _row(d1, j)
+        a = np.arctan2(_dot(dj, _cross(_row(tn, j), uj)), _dot(dj, uj))
+        g = theta[j] + dth[j]
+        d = a - g + np.pi
+        th[j] = g + (d - 2.0 * np.pi * np.floor(d / (2.0 * np.pi))) - np.pi
+    return xn, th, un, tn, mn

@@ -83,18 +83,9 @@ class RodState:
         O(|dq|^2)``: Newton keeps its quadratic rate.
         """
         d = dq.reshape(self.n, 4)
-        dth = np.ascontiguousarray(d[:, 3])
-        x, d1 = K.retract_positions(self.x, np.ascontiguousarray(d[:, :3]), dth, self.theta,
-                                    self.u)
-        u, tt, mref = K.transport_frames(x, self.u, self.t, self.mref)
-        # the twist angle that puts the material director where the edge's rotation took it
-        # (theta + dth to first order; exactly so for a rigid motion, whose second-order frame
-        # error in a plain sum is ~ angle^2, large in short stiff edges: rounded corners)
-        guess = self.theta + dth
-        a = np.arctan2(np.einsum("ij,ij->i", d1, np.cross(tt, u)),
-                       np.einsum("ij,ij->i", d1, u))
-        theta = guess + (a - guess + np.pi) % (2 * np.pi) - np.pi
-        return RodState(x, np.ascontiguousarray(theta), u, tt, mref)
+        return RodState(*K.retract_state(self.x, np.ascontiguousarray(d[:, :3]),
+                                         np.ascontiguousarray(d[:, 3]), self.theta, self.u,
+                                         self.t, self.mref))
 
     def rotated(self, R, center=None) -> "RodState":
         """The state moved rigidly by the rotation matrix ``R`` about ``center`` (default the
