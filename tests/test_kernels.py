@@ -267,3 +267,17 @@ def test_retraction_moves_a_rigid_motion_rigidly():
             assert abs(model.energy(s2) - r.energy) < 1e-12 * abs(r.energy)
             rot = Rotation.from_rotvec(w).as_matrix()  # the rotation, node 0 moved by dx_0
             assert np.abs((s2.x - s2.x[0]) - (s.x - s.x[0]) @ rot.T).max() < 1e-12
+
+
+@pytest.mark.parametrize("ring_key", list(RINGS))
+def test_retract_state_matches_its_numpy_twin(build, ring_key):
+    from der.kernels import reference as Rf
+
+    rng = np.random.default_rng(5)
+    _, ring, _ = build(*RINGS[ring_key])
+    s = flat_state(ring).moved(1e-2 * rng.standard_normal(4 * ring.n_nodes))
+    d = 1e-2 * rng.standard_normal((ring.n_nodes, 4))
+    args = (s.x, np.ascontiguousarray(d[:, :3]), np.ascontiguousarray(d[:, 3]), s.theta, s.u,
+            s.t, s.mref)
+    for a, b in zip(K.retract_state(*args), Rf.retract_state(*args)):
+        assert np.abs(a - b).max() < 1e-12

@@ -96,6 +96,16 @@ def retract_positions(x, dx, dth, theta, u):
     return out, turned(d1)
 
 
+def retract_state(x, dx, dth, theta, u, t, mref):
+    """Numpy twin of :func:`der.kernels.rod.retract_state`."""
+    xn, d1 = retract_positions(x, dx, dth, theta, u)
+    tn, _, un, mn = frames(xn, u, t, mref)
+    a = np.arctan2(np.einsum("ij,ij->i", d1, np.cross(tn, un)), np.einsum("ij,ij->i", d1, un))
+    g = theta + dth
+    d = a - g + np.pi
+    return xn, g + (d - 2 * np.pi * np.floor(d / (2 * np.pi))) - np.pi, un, tn, mn
+
+
 # ---------------------------------------------------------------- self-contact (kernels.contact)
 CONTACT_PARALLEL_EPS = 1e-10  # as der.kernels.contact.PARALLEL_EPS
 
