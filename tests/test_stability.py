@@ -79,6 +79,35 @@ def test_eigenvalues_are_those_of_the_hessian_off_the_rigid_modes(build):
     assert np.abs(st.rigid_eigenvalues).max() < 1e-6 and st.rigid_coupling < 1e-6
 
 
+def test_warm_started_eigensolver_agrees_with_the_cold_one_along_a_path(build):
+    """ARPACK started from the previous point's modes (the path's stability function) returns
+    the eigenvalues of a cold start, to 1e-8, at every point of square-I's path 0 -> 0.6 (its
+    first branch point, ~0.22, on the way: an eigenvalue through zero), with the same index;
+    and a start from modes of the wrong size, or of zeros, falls back to the fixed start.
+    Measured (25 nodes per edge): they agree to ~1e-14."""
+    from der.solvers.continuation import Continuation, Problem, StepControl
+    from der.solvers.paths import _stability_fn
+
+    _, ring, model = build("square-I", "mesh.nodes_per_edge=25")
+    cont = Continuation(Problem.curvature(model, "curvature.out_of_plane", (0.0, 0.0)),
+                        stability=_stability_fn(4))
+    res = cont.run(flat_state(ring), 0.0, 0.6, StepControl(ds=0.01, ds_max=0.05), detect=False)
+    assert res.completed, res.message
+    pts = [p for p in res.points if p.lam > 0.05]
+    assert len(pts) > 10 and {p.index for p in pts} >= {0, 1}
+    worst = 0.0
+    for p in pts:
+        cold = stability(cont.p.model_at(p.lam), p.state, 4, equilibrium_known=True)
+        assert cold.index == p.index
+        worst = max(worst, float(np.abs(cold.eigenvalues - p.eigs).max()))
+    assert worst < 1e-8, worst
+    p, m = pts[-1], cont.p.model_at(pts[-1].lam)
+    cold = stability(m, p.state, 4, equilibrium_known=True)
+    for bad in (np.ones((7, 3)), np.zeros((4 * ring.n_nodes, 2))):
+        st = stability(m, p.state, 4, equilibrium_known=True, start_modes=bad)
+        assert np.abs(st.eigenvalues - cold.eigenvalues).max() < 1e-8
+
+
 # ------------------------------------------------------------------ Michell's twisted ring
 
 BC = 1.3  # B / C = 1 + nu for a circular section, nu = 0.3

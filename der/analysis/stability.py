@@ -64,8 +64,8 @@ def _failed(status, message, nd, n_rigid, t0):
 
 
 def stability(model, state, n_eigs=8, want_vectors=False, neg_tol=1e-7, constraints=None,
-              n_rigid=6, equilibrium_known=False, shift_hint=None,
-              time_budget_s=600.0) -> StabilityResult:
+              n_rigid=6, equilibrium_known=False, shift_hint=None, start_modes=None,
+              local_hessians=None, time_budget_s=600.0) -> StabilityResult:
     """Lowest eigenvalues of the Hessian at ``state``. With ``constraints`` (a list of local
     rows, :class:`der.model.assembly.ConstraintRow`, e.g. bending loads), the Hessian restricted to
     their null space is approximated by adding ``sigma r r^T`` for each row with sigma 1e4 times
@@ -74,6 +74,10 @@ def stability(model, state, n_eigs=8, want_vectors=False, neg_tol=1e-7, constrai
     to an equilibrium (a path point), so the gradient check is skipped (``grad_norm`` is then
     nan). ``shift_hint``: the lowest eigenvalue of a nearby state (the previous path point), where
     the search for the shift starts; only a starting guess, the shift is proven either way.
+    ``start_modes``: the modes (4N, m) of a nearby state, which ARPACK's start vector leans on
+    (:meth:`_ShiftedHessian.lowest`); again only a start, the eigenpairs are ARPACK's converged
+    ones. ``local_hessians``: (hv, hs) at ``state`` if the caller has them (a path point's
+    corrector does), so that they are not evaluated again.
 
     Never raises on numerical trouble. When ARPACK does not converge it is retried with a
     larger Krylov space and more iterations, then (up to 6000 dofs) by a dense eigensolver;
@@ -87,8 +91,10 @@ def stability(model, state, n_eigs=8, want_vectors=False, neg_tol=1e-7, constrai
     t0 = time.perf_counter()
     with single_thread():
         try:
-            st = _stability(model, state, n_eigs, want_vectors, neg_tol, constraints, n_rigid,
-                            equilibrium_known, shift_hint, t0 + time_budget_s)
+            op = _ShiftedHessian.at(model, state, constraints, n_rigid, shift_hint,
+                                    t0 + time_budget_s, local_hessians)
+            st = _stability(op, model, state, n_eigs, want_vectors, neg_tol, constraints,
+                            n_rigid, equilibrium_known, start_modes)
         except _Timeout:
             return _failed("time_budget", f"stability: time budget {time_budget_s:g} s spent",
                            4 * model.n, n_rigid, t0)
@@ -109,10 +115,9 @@ def hmv_dense(hmv, nd):
     return np.column_stack([hmv(e) for e in np.eye(nd)])
 
 
-def _stability(model, state, n_eigs, want_vectors, neg_tol, constraints=None, n_rigid=6,
-               equilibrium_known=False, shift_hint=None, deadline=float("inf")):
-    op = _ShiftedHessian.at(model, state, constraints, n_rigid, shift_hint, deadline)
-    lam, V = op.lowest(min(n_eigs, op.nd - n_rigid - 2))
+def _stability(op, model, state, n_eigs, want_vectors, neg_tol, constraints, n_rigid,
+               equilibrium_known, start_modes):
+    lam, V = op.lowest(min(n_eigs, op.nd - n_rigid - 2), start_modes)
     HQ = np.column_stack([op.hmv(q) for q in op.Q.T])
     index = int(np.sum(lam < -neg_tol))
     common = dict(index=index, eigenvalues=lam[:n_eigs],
@@ -185,18 +190,21 @@ def proven_shift(ab, shift_hint=None):
 
 class _ShiftedHessian:
     """The banded Hessian at a state (constraint penalties added), its rigid modes ``Q`` and a
-    proven shift ``sigma`` with the factor of ``H - sigma I``."""
+    proven shift ``sigma`` with the factor of ``H - sigma I``. The eigensolver works in the
+    band's row order (``Qb``: the rigid modes in it); vectors leave in the natural dof order."""
 
     def __init__(self, ab, layout, Q, sigma, c, deadline):
         self.ab, self.layout, self.Q, self.sigma, self.c = ab, layout, Q, sigma, c
         self.nd = ab.shape[1]
         self.deadline = deadline
-        self.Qt = np.ascontiguousarray(Q.T)
+        self.Qb = np.ascontiguousarray(Q[np.argsort(layout.pos)])  # row order: Qb = to_band(Q)
+        self.Qbt = np.ascontiguousarray(self.Qb.T)
 
     @classmethod
-    def at(cls, model, state, constraints, n_rigid, shift_hint, deadline):
-        _, _, hv, hs = model.local_hessians(state)
-        ab, lay = model.hessian(state, hv, hs)  # with contact: its blocks, in their layout
+    def at(cls, model, state, constraints, n_rigid, shift_hint, deadline, local_hessians=None):
+        if local_hessians is None:
+            local_hessians = model.local_hessians(state)[2:]
+        ab, lay = model.hessian(state, *local_hessians)  # with contact: its blocks, their layout
         if not np.all(np.isfinite(ab)):
             raise FloatingPointError("the Hessian is not finite")
         if constraints:
@@ -211,38 +219,60 @@ class _ShiftedHessian:
 
         return self.layout.from_band(matvec(self.ab, self.layout.to_band(np.ravel(v))))
 
-    def op(self, v):
-        """``P (H - sigma I)^-1 P v``, ``P = I - Q Q^T``: shift-invert on the complement of the
-        rigid modes. At an equilibrium H Q = 0, so H maps that complement into itself and the
-        eigenvalues found are exactly the physical ones; the rigid modes are the zeros of the
-        operator, never wanted."""
+    def op_band(self, v):
+        """``P (H - sigma I)^-1 P v``, ``P = I - Q Q^T``, in the band's row order: shift-invert
+        on the complement of the rigid modes. At an equilibrium H Q = 0, so H maps that
+        complement into itself and the eigenvalues found are exactly the physical ones; the
+        rigid modes are the zeros of the operator, never wanted."""
         import time
 
         from scipy.linalg.lapack import dpbtrs
 
         if time.perf_counter() > self.deadline:
             raise _Timeout
+        Qb, Qbt = self.Qb, self.Qbt
         v = np.ravel(v)
-        Q, Qt, lay = self.Q, self.Qt, self.layout
-        y = lay.from_band(dpbtrs(self.c, lay.to_band(v - Q @ (Qt @ v)), lower=0,
-                                 overwrite_b=1)[0])
-        return y - Q @ (Qt @ y)
+        y = dpbtrs(self.c, v - Qb @ (Qbt @ v), lower=0, overwrite_b=1)[0]
+        return y - Qb @ (Qbt @ y)
 
-    def lowest(self, k):
+    def op(self, v):
+        """:meth:`op_band` in the natural dof order."""
+        lay = self.layout
+        return lay.from_band(self.op_band(lay.to_band(np.ravel(v))))
+
+    def start_vector(self, start_modes=None):
+        """ARPACK's start vector (row order), fixed so that results are reproducible: the
+        operator applied to a fixed vector, plus, with ``start_modes`` (a nearby state's modes,
+        natural order), their sum at twice its weight. The fixed part keeps every mode of the
+        spectrum in the start (a new mode may enter the lowest ones between two points)."""
+        nd = self.nd
+        f = np.cos(np.arange(nd) * 0.7) + 0.5
+        if start_modes is not None and start_modes.shape[0] == nd and start_modes.shape[1]:
+            s = self.layout.to_band(start_modes.sum(axis=1))
+            ns = np.linalg.norm(s)
+            if np.isfinite(ns) and ns > 0:
+                f = f / np.linalg.norm(f) + 2.0 * s / ns
+        return self.op_band(f)
+
+    def lowest(self, k, start_modes=None):
         """The ``k`` lowest eigenpairs off the rigid modes, ascending, each mode's largest
-        component positive: ARPACK, retried with a larger Krylov space, then (up to
+        component positive: ARPACK (relative tolerance 1e-12 on the shift-inverted operator's
+        Ritz values: each eigenvalue to ~1e-12 |lambda - sigma|; from
+        :meth:`start_vector`), retried with a larger Krylov space, then (up to
         DENSE_MAX_DOFS) a dense eigensolver."""
         from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigsh
 
         nd, n_rigid = self.nd, self.Q.shape[1]
-        OP = LinearOperator((nd, nd), matvec=self.op, dtype=float)
-        H = LinearOperator((nd, nd), matvec=self.hmv, dtype=float)
-        # a fixed start vector makes the result reproducible (ARPACK would start at random)
-        v0 = self.op(np.cos(np.arange(nd) * 0.7) + 0.5)
+        OP = LinearOperator((nd, nd), matvec=self.op_band, dtype=float)
+        # (shift-invert mode with OPinv given: ARPACK never applies H itself)
+        H = LinearOperator((nd, nd), matvec=self._hmv_band, dtype=float)
+        v0 = self.start_vector(start_modes)
         w, errors = None, []
         for extra in (dict(), dict(maxiter=50 * nd, ncv=min(nd - n_rigid - 1, max(4 * k, 40)))):
             try:
-                w, V = eigsh(H, k=k, sigma=self.sigma, which="LM", OPinv=OP, v0=v0, **extra)
+                w, V = eigsh(H, k=k, sigma=self.sigma, which="LM", OPinv=OP, v0=v0, tol=1e-12,
+                             **extra)
+                V = self.layout.from_band(V)
                 break
             except ArpackNoConvergence as e:
                 errors.append(str(e))
@@ -252,6 +282,11 @@ class _ShiftedHessian:
         V = V * np.sign(V[big, np.arange(V.shape[1])])
         order = np.argsort(w)
         return w[order], V[:, order]
+
+    def _hmv_band(self, v):
+        from der.kernels.banded import matvec
+
+        return matvec(self.ab, np.ravel(v))
 
     def _dense(self, k, error):
         if self.nd > DENSE_MAX_DOFS:

@@ -21,29 +21,35 @@ from der.solvers.start import flat_state
 
 
 def _stability_fn(n_eigs, constraints_of=None, n_rigid=6):
-    """Stability of path points, ``fn(model, state, lam)``: each call starts its shift search at
-    the lowest eigenvalue of the call before and, where the index found there was at least
-    ``n_eigs``, asks for ``n_eigs`` eigenvalues more than that index (the path's eigenvalues
-    move little from point to point: an unstable stretch of index 30 would otherwise solve for
-    4, 8, 16 and 32 eigenvalues at every point), doubling their number while every one found is
-    negative. ``constraints_of(state, lam)``: the constraint rows the Hessian is restricted to."""
+    """Stability of path points, ``fn(model, state, lam, local_hessians=None)``: each call
+    starts its shift search at the lowest eigenvalue of the call before and ARPACK from the
+    modes found there (the path's eigenvalues and modes move little from point to point), and,
+    where the index found there was at least ``n_eigs``, asks for ``n_eigs`` eigenvalues more
+    than that index (an unstable stretch of index 30 would otherwise solve for 4, 8, 16 and 32
+    eigenvalues at every point), doubling their number while every one found is negative.
+    ``constraints_of(state, lam)``: the constraint rows the Hessian is restricted to;
+    ``local_hessians``: (hv, hs) at ``state`` when the caller has them."""
     from der.analysis.stability import stability
 
-    last = [None, 0]  # the lowest eigenvalue and the index of the call before
+    last = [None, 0, None]  # the lowest eigenvalue, the index and the modes of the call before
 
-    def fn(model, state, lam):
+    def fn(model, state, lam, local_hessians=None):
         cons = constraints_of(state, lam) if constraints_of else None
         k = n_eigs if last[1] < n_eigs else min(64, last[1] + n_eigs)
         while True:
-            st = stability(model, state, k, constraints=cons, n_rigid=n_rigid,
+            st = stability(model, state, k, want_vectors=True, constraints=cons,
+                           n_rigid=n_rigid,
                            equilibrium_known=True,  # path points are converged equilibria
-                           shift_hint=last[0])
+                           shift_hint=last[0], start_modes=last[2],
+                           local_hessians=local_hessians)
             if not st.index_is_lower_bound or k >= 64:
                 break
             k *= 2  # every eigenvalue found is negative: more, for the whole index
         if len(st.eigenvalues):
-            last[0], last[1] = float(st.eigenvalues[0]), st.index
+            last[:] = float(st.eigenvalues[0]), st.index, st.modes
+        st.modes = None  # kept here only, for the next call's start
         return st
+    fn.takes_local_hessians = True
     return fn
 
 

@@ -185,8 +185,15 @@ class Continuation:
         return self._factored(state, lam)[4].det_sign()
 
     def stability(self, state, lam):
-        """The stability function at (state, lam), with the model at ``lam``."""
-        return self.stability_fn(self.p.model_at(lam), state, lam)
+        """The stability function at (state, lam), with the model at ``lam`` (and the local
+        Hessians of the last factorisation, when it was made at this point and the function
+        takes them)."""
+        model = self.p.model_at(lam)
+        last = self._last_factored
+        if (getattr(self.stability_fn, "takes_local_hessians", False) and last is not None
+                and last[0] is state and last[1] == lam):
+            return self.stability_fn(model, state, lam, local_hessians=last[2][2:4])
+        return self.stability_fn(model, state, lam)
 
     def point(self, state, lam, tq, tlam, it=0, branch=0, stability=True):
         """The path point at (state, lam), with its stability (unless ``stability`` is off or
