@@ -2,10 +2,13 @@
 
 ``K = [[H, C^T], [C, 0]]`` (the Hessian and the local constraint rows) is put in a narrow band:
 dofs in the folded node order of the ring's stencils (der.model.assembly), each constraint row
-right after the node it acts on; LAPACK ``gbtrf`` factors it in O(N). The dense border (the
-parameter column ``b``, the arclength row ``c``) is eliminated through the scalar Schur
-complement, with one step of iterative refinement against the full matrix (K may be nearly
-singular near a fold).
+right before the node it acts on; LAPACK ``gbtrf`` factors it in O(N). (A free ring's gauge rows
+act on nodes 0 and 1, the first and third of the folded order: before node 0 they widen no
+coupling between nodes, and the band stays the Hessian's own, 19 sub-diagonals on the shipped
+meshes, instead of 24 with the rows after node 0; gbtrf's work goes with its square.) The
+dense border (the parameter column ``b``, the arclength row ``c``) is eliminated through the
+scalar Schur complement, with one step of iterative refinement against the full matrix (K may
+be nearly singular near a fold).
 """
 from __future__ import annotations
 
@@ -36,15 +39,15 @@ class BorderedSolver:
 
     def _order(self, pos):
         """The banded order of K from a dof order ``pos`` of the Hessian (the model's folded
-        order, or a contact layout's): each constraint row right after the node it acts on."""
+        order, or a contact layout's): each constraint row right before the node it acts on."""
         node_pos = pos[0::4] // 4
         order = []
         attached = {}
         for r, row in enumerate(self.rows):
             attached.setdefault(row.node, []).append(r)
         for p in np.argsort(node_pos):
-            order.extend(4 * p + np.arange(4))
             order.extend(self.nd + np.array(attached.get(p, []), dtype=int))
+            order.extend(4 * p + np.arange(4))
         self.perm = np.empty(self.nd + self.nc, dtype=int)
         self.perm[np.array(order)] = np.arange(len(order))  # index -> banded position
         self.kl = self.ku = None

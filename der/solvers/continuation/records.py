@@ -53,8 +53,9 @@ class PathResult:
     #                          | "start_not_equilibrium" (der.solvers.paths)
     message: str
     wall_time_s: float = 0.0
-    newton_iterations: int = 0
+    newton_iterations: int = 0     # of the continuation so far (all its runs)
     param: str = ""
+    factorizations: int = 0        # bordered LU factorisations, likewise
 
     @property
     def completed(self):

@@ -57,6 +57,7 @@ class Continuation:
     def __init__(self, problem, tol=1e-7, max_newton=12, stability=None):
         self.p = problem
         self.tol = tol
+        self.factorizations = 0
         self.max_newton = max_newton
         self.stability_fn = stability
         self.w = 1.0 / problem.ring.n_nodes
@@ -86,6 +87,7 @@ class Continuation:
         bs = self._bs
         bs.rows = rows
         out = (E, g, hv, hs, bs, bs.factor(hv, hs, model.contact_blocks(state)))
+        self.factorizations += 1
         # one entry: the next factorisation overwrites the shared solver's LU
         self._last_factored = (state, lam, out)
         return out
@@ -260,7 +262,8 @@ class Continuation:
                              switch_at_turns, progress):
                 pass
             return PathResult(walk.pts, walk.status, walk.message,
-                              time.perf_counter() - t_start, self.newton_total, self.p.param)
+                              time.perf_counter() - t_start, self.newton_total, self.p.param,
+                              self.factorizations)
 
     def _start(self, state, lam0, stop, steps, direction, first_tangent, branch, range_start):
         if self.p.loads is None and self.gauge is None:
