@@ -118,10 +118,10 @@ def hmv_dense(hmv, nd):
 def _stability(op, model, state, n_eigs, want_vectors, neg_tol, constraints, n_rigid,
                equilibrium_known, start_modes):
     lam, V = op.lowest(min(n_eigs, op.nd - n_rigid - 2), start_modes)
-    HQ = np.column_stack([op.hmv(q) for q in op.Q.T])
+    HQ = op.hmv_rigid()
     index = int(np.sum(lam < -neg_tol))
     common = dict(index=index, eigenvalues=lam[:n_eigs],
-                  rigid_eigenvalues=np.linalg.eigvalsh(op.Q.T @ HQ),
+                  rigid_eigenvalues=np.linalg.eigvalsh(op.Qbt @ HQ),
                   rigid_coupling=float(np.abs(HQ).max()) if n_rigid else 0.0,
                   modes=V[:, :n_eigs] if want_vectors else None,
                   index_is_lower_bound=bool(len(lam) and lam[-1] < -neg_tol))
@@ -282,6 +282,14 @@ class _ShiftedHessian:
         V = V * np.sign(V[big, np.arange(V.shape[1])])
         order = np.argsort(w)
         return w[order], V[:, order]
+
+    def hmv_rigid(self):
+        """H Q in the band's row order (Q's columns: the rigid modes)."""
+        from der.kernels.banded import matvec
+
+        if not self.Qb.shape[1]:
+            return np.zeros((self.nd, 0))
+        return np.column_stack([matvec(self.ab, np.ascontiguousarray(q)) for q in self.Qbt])
 
     def _hmv_band(self, v):
         from der.kernels.banded import matvec

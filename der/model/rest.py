@@ -11,6 +11,7 @@ state and a new value of the parameter is a new model (:meth:`der.model.rod.RodM
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -59,6 +60,13 @@ class RestGeometry:
         jo[self.joints] = np.arange(len(self.joints))
         return jo
 
+    @functools.cached_property
+    def _joint_arrays(self):
+        """:meth:`joint_of` and the joints' rest rotations as the rest kernel takes them (made
+        once: a continuation in a curvature calls :meth:`rest` at every parameter value)."""
+        jr = self.joint_rot if len(self.joints) else np.zeros((1, 3, 3))
+        return self.joint_of(), np.ascontiguousarray(jr)
+
     def rest(self, out_of_plane, in_plane) -> RestState:
         """The rest state at the dimensionless natural curvatures ``out_of_plane`` = kappa_n L /
         (2 pi) and ``in_plane`` = kappa_0 L / (2 pi) (numba kernel
@@ -68,10 +76,9 @@ class RestGeometry:
 
         k1, k2 = self.curvatures(out_of_plane, in_plane)
         check_turns(self.lbar, k1, k2, out_of_plane, in_plane)
-        jr = self.joint_rot if len(self.joints) else np.zeros((1, 3, 3))
+        jo, jr = self._joint_arrays
         try:
-            return RestState(*rest_state(self.lbar, self.vlen, k1, k2, self.joint_of(),
-                                         np.ascontiguousarray(jr), self.Kmat, 1e-6))
+            return RestState(*rest_state(self.lbar, self.vlen, k1, k2, jo, jr, self.Kmat, 1e-6))
         except ZeroDivisionError:
             raise ValueError(_TURN_MSG.format(out_of_plane, in_plane, "a vertex's rest rotation "
                                               "turns the tangent by pi")) from None
