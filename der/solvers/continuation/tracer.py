@@ -52,7 +52,9 @@ class _Walk:
 
 class Continuation:
     """Pseudo-arclength continuation driver for a :class:`Problem`. ``stability``: a callable
-    ``(model, state, lam) -> StabilityResult`` or None."""
+    ``(model, state, lam) -> StabilityResult`` or None; one with a true ``takes_local_hessians``
+    attribute (der.solvers.paths._stability_fn) is also given the keyword ``local_hessians``
+    (hv, hs) when the last factorisation was made at the point."""
 
     def __init__(self, problem, tol=1e-7, max_newton=12, stability=None):
         self.p = problem
