@@ -562,7 +562,9 @@ def test_without_contact_table_relaxation_and_path_are_bit_for_bit_todays():
     """Absent [contact], the model is exactly the one before contact: the numbers (and state
     hashes) of main at the commit contact was built on (acb5c50); the relaxation's since the
     rigid modes' basis came from a Gram matrix instead of a QR, which moved the energy's last
-    digit (5.311450448284692 before)."""
+    digit (5.311450448284692 before), the path's since the bordered solver puts the gauge rows
+    before node 0 in its band (the LU's round-off: 1.997520459761906 and 984b343d95b45a50
+    before)."""
     from der.solvers.multilevel import build, relax_scene
     from der.solvers.paths import trace_parameter_path
 
@@ -579,7 +581,7 @@ def test_without_contact_table_relaxation_and_path_are_bit_for_bit_todays():
                                check_resolution=False)[0].points
     e, lam = np.array([p.energy for p in pts]), np.array([p.lam for p in pts])
     assert (len(pts), repr(float(e[-1])), _sha(e, lam, pts[-1].state.q)) == (
-        11, "1.997520459761906", "984b343d95b45a50")
+        11, "1.9975204597619065", "3ecbf0edd4f8c8f0")
 
 
 def test_contact_table_defaults():
