@@ -563,8 +563,9 @@ def test_without_contact_table_relaxation_and_path_are_bit_for_bit_todays():
     hashes) of main at the commit contact was built on (acb5c50), as the contact-free solvers
     have changed since: the rigid modes' basis from a Gram matrix (energy 5.311450448284692 ->
     ...6945), the retraction that turns each edge's frame with it (18 -> 16 iterations, the
-    energy within the tolerance: ...6563; the path's last energy to 1e-16) and the start's
-    perturbation phased by arclength (equal edges: the same to round-off; ...6562)."""
+    energy within the tolerance: ...6563; the path's last energy to 1e-16), the start's
+    perturbation phased by arclength (equal edges: the same to round-off; ...6562) and the
+    bordered solver's gauge rows before node 0 in its band (the path's LU round-off)."""
     from der.solvers.multilevel import build, relax_scene
     from der.solvers.paths import trace_parameter_path
 
@@ -581,7 +582,7 @@ def test_without_contact_table_relaxation_and_path_are_bit_for_bit_todays():
                                check_resolution=False)[0].points
     e, lam = np.array([p.energy for p in pts]), np.array([p.lam for p in pts])
     assert (len(pts), repr(float(e[-1])), _sha(e, lam, pts[-1].state.q)) == (
-        11, "1.9975204597619058", "3efbbcb18cecfbeb")
+        11, "1.997520459761907", "f74b8f59d6c88026")
 
 
 def test_contact_table_defaults():

@@ -52,11 +52,14 @@ class _Walk:
 
 class Continuation:
     """Pseudo-arclength continuation driver for a :class:`Problem`. ``stability``: a callable
-    ``(model, state, lam) -> StabilityResult`` or None."""
+    ``(model, state, lam) -> StabilityResult`` or None; one with a true ``takes_local_hessians``
+    attribute (der.solvers.paths._stability_fn) is also given the keyword ``local_hessians``
+    (hv, hs) when the last factorisation was made at the point."""
 
     def __init__(self, problem, tol=1e-7, max_newton=12, stability=None):
         self.p = problem
         self.tol = tol
+        self.factorizations = 0
         self.max_newton = max_newton
         self.stability_fn = stability
         self.w = 1.0 / problem.ring.n_nodes
@@ -86,6 +89,7 @@ class Continuation:
         bs = self._bs
         bs.rows = rows
         out = (E, g, hv, hs, bs, bs.factor(hv, hs, model.contact_blocks(state)))
+        self.factorizations += 1
         # one entry: the next factorisation overwrites the shared solver's LU
         self._last_factored = (state, lam, out)
         return out
@@ -185,8 +189,15 @@ class Continuation:
         return self._factored(state, lam)[4].det_sign()
 
     def stability(self, state, lam):
-        """The stability function at (state, lam), with the model at ``lam``."""
-        return self.stability_fn(self.p.model_at(lam), state, lam)
+        """The stability function at (state, lam), with the model at ``lam`` (and the local
+        Hessians of the last factorisation, when it was made at this point and the function
+        takes them)."""
+        model = self.p.model_at(lam)
+        last = self._last_factored
+        if (getattr(self.stability_fn, "takes_local_hessians", False) and last is not None
+                and last[0] is state and last[1] == lam):
+            return self.stability_fn(model, state, lam, local_hessians=last[2][2:4])
+        return self.stability_fn(model, state, lam)
 
     def point(self, state, lam, tq, tlam, it=0, branch=0, stability=True):
         """The path point at (state, lam), with its stability (unless ``stability`` is off or
@@ -253,7 +264,8 @@ class Continuation:
                              switch_at_turns, progress):
                 pass
             return PathResult(walk.pts, walk.status, walk.message,
-                              time.perf_counter() - t_start, self.newton_total, self.p.param)
+                              time.perf_counter() - t_start, self.newton_total, self.p.param,
+                              self.factorizations)
 
     def _start(self, state, lam0, stop, steps, direction, first_tangent, branch, range_start):
         if self.p.loads is None and self.gauge is None:
