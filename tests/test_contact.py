@@ -783,3 +783,19 @@ def test_atlas_reads_contact_from_the_contact_model():
     # but closer than the section's width (4 d), which the contact-free criterion flags
     wide = r.state.x * 1.5
     assert not atlas._contact(wide)[0] and bare._contact(wide)[0]
+
+
+def test_bending_with_contact_reports_its_closest_approach():
+    """``der bend`` with [contact]: the bending path's distances and first contact (the study
+    passed the float G J / L where the contact summary calls a function of the angle, and
+    failed with a TypeError)."""
+    import der
+
+    s = der.load_scene(ROOT / "scenes" / "square-I.toml",
+                       {"mesh.nodes_per_edge": 16, "output.vtk": False,
+                        "contact.stiffness": 1.0})
+    b = der.bend(s, progress=False)
+    c = b.path_contact
+    assert c["bend_min_edge_distance_over_thickness"] >= 1 - 1e-3
+    first = c["bend_contact_points"][0]
+    assert first["kind"] == "contact" and 0 < first["param"] < 2 * np.pi

@@ -49,14 +49,18 @@ class DistinctState:
 
 
 def signature(ring, state) -> str:
-    """Which side lies on top: the sign of each side midpoint's height along z (relative to the
-    centroid), as a string like "+-+-"."""
-    x = state.x
-    c = x.mean(0)
+    """Which side lies on top: the sign of each side midpoint's height above the ring's mean
+    plane, as a string like "+-+-". The plane is the nodes' least-squares plane through their
+    centroid (its normal the smallest principal axis, turned to +z), not z = const: a released
+    state may come out tilted, and its heights along z then read another pattern (the
+    alternating state of square-I read "-+--")."""
+    x = state.x - state.x.mean(0)
+    normal = np.linalg.eigh(x.T @ x)[1][:, 0]
+    normal = normal if normal[2] >= 0 else -normal
     sig = ""
     for k in range(ring.sides):
         j = ring.side_start[k] + ring.edges_per_side // 2
-        z = x[j, 2] - c[2]
+        z = float(x[j] @ normal)
         sig += "+" if z > 1e-6 else ("-" if z < -1e-6 else "0")
     return sig
 

@@ -138,7 +138,8 @@ def compute(scene, progress=None, start=None, stop=None) -> BendingPath:
         if model.contact is not None:
             from der.studies.path import contact_along
 
-            entries = contact_along(model, [bend], ring.energy_scale)[0]
+            scale = ring.energy_scale  # G J / L: the bending angle does not change it
+            entries = contact_along(model, [bend], lambda _theta: scale)[0]
             res.path_contact = {k.replace("path_", "bend_", 1): v for k, v in entries.items()}
     res.wall_time_s = time.perf_counter() - t0
     log.info("%s: bending %s", scene.name, res._line())
