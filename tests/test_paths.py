@@ -509,3 +509,23 @@ def test_step_control_is_a_record_a_test_can_pin():
         sc.ds = 1.0
     assert sc.next_ds(0.01, 3) == pytest.approx(0.016) and sc.next_ds(0.01, 6) == 0.01
     assert sc.next_ds(0.01, 7) == pytest.approx(0.006) and sc.next_ds(0.09, 1) == 0.1
+
+
+def test_branch_events_of_one_step_are_followed_once():
+    """Two eigenvalues crossing zero in one step (a symmetric ring's degenerate pair) give one
+    branch to follow, however far apart refinement put the two events (hexagon-I: 0.1432468
+    and 0.1432448, 2e-6 apart, were followed twice to congruent copies); events of two steps
+    are followed each."""
+    from types import SimpleNamespace
+
+    from der.solvers.paths import _stability_branch_points
+
+    def pt(lam, index, event=""):
+        return SimpleNamespace(lam=lam, index=index, event=event)
+
+    one_step = [pt(0.13, 0), pt(0.1432468, 2, "branch"), pt(0.1432448, 0, "branch"),
+                pt(0.15, 2)]
+    assert [p.lam for p in _stability_branch_points(one_step)] == [0.1432468]
+    two_steps = [pt(0.13, 0), pt(0.1432468, 1, "branch"), pt(0.1433, 1),
+                 pt(0.1440, 1, "branch"), pt(0.15, 0)]
+    assert [p.lam for p in _stability_branch_points(two_steps)] == [0.1432468, 0.1440]

@@ -127,8 +127,11 @@ def _stability_branch_points(points):
     minimisation. Index 0 -> 2 is a double eigenvalue crossing at once (a symmetric ring's
     degenerate pair, e.g. the hexagons'). Elsewhere (index 1 -> 2, ...) minimisation would land
     on some stable branch unrelated to the branch point. Two events at one point (two
-    eigenvalues crossing together) are tried once."""
-    out = []
+    eigenvalues crossing together) are tried once: events of one step (no plain point between
+    them), however far apart refinement located them (hexagon-I's degenerate pair at 0.1432468
+    and 0.1432448, triangle-I's at 0.931547 and 0.931887, each followed to a congruent copy of
+    the same branch when they were told apart by 1e-6 in the parameter)."""
+    out, last = [], None
     plain = [i for i, p in enumerate(points) if not p.event or p.event == "end"]
     for i, p in enumerate(points):
         if p.event != "branch":
@@ -137,9 +140,11 @@ def _stability_branch_points(points):
         after = [points[j].index for j in plain if j > i]
         if not before or not after or before[-1] == after[0] or 0 not in (before[-1], after[0]):
             continue
-        if out and abs(out[-1].lam - p.lam) < 1e-6:
+        if out and (abs(out[-1].lam - p.lam) < 1e-6
+                    or not any(last < j < i for j in plain)):
             continue
         out.append(p)
+        last = i
     return out
 
 
