@@ -529,3 +529,16 @@ def test_branch_events_of_one_step_are_followed_once():
     two_steps = [pt(0.13, 0), pt(0.1432468, 1, "branch"), pt(0.1433, 1),
                  pt(0.1440, 1, "branch"), pt(0.15, 0)]
     assert [p.lam for p in _stability_branch_points(two_steps)] == [0.1432468, 0.1440]
+
+
+def test_an_event_whose_refinement_never_solves_is_marked_unrefined():
+    """Regula falsi whose trial correctors all fail keeps the bracket's far end (the path
+    point) and says so; one that solves its trials locates the zero and does not."""
+    from der.solvers.continuation.events import _regula_falsi
+
+    far = object()
+    sig, pt, unrefined = _regula_falsi(lambda s: (None, None), -1.0, 1.0, 1.0, far, 12, 1e-5)
+    assert pt is far and sig == 1.0 and unrefined
+    sig, pt, unrefined = _regula_falsi(lambda s: (("pt", s), s - 0.3), -0.3, 0.7, 1.0, far, 12,
+                                       1e-5)
+    assert not unrefined and pt == ("pt", pytest.approx(0.3, abs=1e-5))

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from der.studies._base import (Progress, Result, base_summary, cells, column, log, new_axes,
-                               param_label, progress_enabled, study_scene)
+                               param_label, progress_enabled, study_scene, warn)
 
 TABLES = ("path",)
 FOLDER = "path"
@@ -32,6 +32,7 @@ class Event:
     energy_UL_GJ: float
     energy_J: float
     branch: int             # 0 the main path, k the k-th followed branch
+    refined: bool = True    # False: kept at its step's end, the refinement's correctors failing
 
 
 @dataclass(repr=False)
@@ -143,8 +144,15 @@ def compute(scene, progress=None, param=None, start=None, stop=None) -> Path:
         bar.close()
     main = results[0]
     events = [Event(p.event, float(p.lam), float(p.energy),
-                    float(p.energy) * parameter.energy_scale(p.lam), p.branch)
+                    float(p.energy) * parameter.energy_scale(p.lam), p.branch,
+                    not p.unrefined)
               for r in results for p in r.points if p.event in ("fold", "branch")]
+    loose = [e for e in events if not e.refined]
+    if loose:
+        warn(f"{scene.name}: {len(loose)} event(s) located only to their step, the refinement's "
+             "correctors failing beside them (" + ", ".join(
+                 f"{e.kind} at {spec.param} = {e.param:.6g}" for e in loose) + "); "
+             "refined: false in summary.json")
     path = Path(scene=scene, ring=ring, model=model, param=spec.param, start=spec.start,
                 stop=spec.stop, segments=results, status=main.status, message=main.message,
                 wall_time_s=time.perf_counter() - t0, parameter=parameter, events=events)
@@ -196,9 +204,10 @@ def summary_entries(path) -> dict:
         "path_wall_time_s": sum(r.wall_time_s for r in results),
         "branches_followed": len(results) - 1,
         "folds": [{"param": e.param, "U_L_GJ": e.energy_UL_GJ, "energy_J": e.energy_J,
-                   "branch": e.branch} for e in path.folds],
+                   "branch": e.branch, "refined": e.refined} for e in path.folds],
         "branch_points": [{"param": e.param, "U_L_GJ": e.energy_UL_GJ, "energy_J": e.energy_J,
-                           "branch": e.branch} for e in path.branch_points],
+                           "branch": e.branch, "refined": e.refined}
+                          for e in path.branch_points],
         "branch_status": [{"branch": i + 1, "status": r.status, "message": r.message}
                           for i, r in enumerate(results[1:])],
     }

@@ -123,21 +123,23 @@ def refine(cont, a, tq, tl, ds, f, kind, iters=12, xtol=1e-5, b=None):
     ptb, fhi = at(ds) if b is None else (dataclasses.replace(b), f(b))
     if ptb is None or flo is None or fhi is None or flo * fhi > 0:
         return None
-    best_sig, best = _regula_falsi(at, flo, fhi, ds, ptb, iters, xtol)
+    best_sig, best, unrefined = _regula_falsi(at, flo, fhi, ds, ptb, iters, xtol)
     if kind == "fold" and cont.stability_fn is not None:
         cont.add_stability(best)
-    best.event = kind
+    best.event, best.unrefined = kind, unrefined
     return best_sig, best
 
 
 def _regula_falsi(at, flo, fhi, hi, ptb, iters, xtol):
     """The Illinois iteration on [0, hi] from the monitor's values ``flo``, ``fhi`` at its ends
     (``ptb`` the point at ``hi``). Returns (arclength, point) of the bracket's end nearer the
-    zero (never the start itself, which is on the path)."""
+    zero (never the start itself, which is on the path), and whether the iteration ended
+    because its correctors failed with no trial solved (the event is then the far end, located
+    only to the step)."""
     lo = 0.0
     ends = {"hi": (hi, ptb, abs(fhi)), "lo": None}
     raw = {"lo": flo, "hi": fhi}  # the monitor's values at the bracket's ends
-    side, failed = 0, 0
+    side, failed, solved = 0, 0, False
     for _ in range(iters):
         mid = (lo * fhi - hi * flo) / (fhi - flo)
         if not (lo < mid < hi):
@@ -152,6 +154,7 @@ def _regula_falsi(at, flo, fhi, hi, ptb, iters, xtol):
             if failed > 2:
                 break
             continue
+        solved = True
         failed = 0
         if fm * flo > 0:
             lo, flo = mid, fm
@@ -169,4 +172,4 @@ def _regula_falsi(at, flo, fhi, hi, ptb, iters, xtol):
         if hi - lo < xtol or abs(fm) <= xtol * slope:
             break
     best_sig, best, _ = min((e for e in ends.values() if e is not None), key=lambda e: e[2])
-    return best_sig, best
+    return best_sig, best, failed > 2 and not solved

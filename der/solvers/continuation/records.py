@@ -24,6 +24,8 @@ class PathPoint:
     det_sign: int | None = None         # sign of det K = [[H, C^T], [C, 0]]: (-1)^(nc + index)
     eigs: np.ndarray | None = None      # the lowest few eigenvalues (rigid modes set aside)
     turning: bool = False               # a branch point where t_lam changes sign
+    unrefined: bool = False             # an event kept at its step's end: the refinement's
+    #                                     correctors failed beside it (located to the step only)
 
     @property
     def param(self):
