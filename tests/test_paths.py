@@ -542,3 +542,21 @@ def test_an_event_whose_refinement_never_solves_is_marked_unrefined():
     sig, pt, unrefined = _regula_falsi(lambda s: (("pt", s), s - 0.3), -0.3, 0.7, 1.0, far, 12,
                                        1e-5)
     assert not unrefined and pt == ("pt", pytest.approx(0.3, abs=1e-5))
+
+
+def test_split_degenerate_pair_is_refined_through_the_fallback_retraction():
+    """The imperfect rounded hexagon's degenerate pair, split into two crossings in one step:
+    the refinement's trial correctors beside it fail with the retraction that turns the edges
+    with the twist increment and converge without it, so both are located (0.14494, 0.14123),
+    not left at the step's end (0.150093, marked unrefined)."""
+    scene = der.load_scene(SCENES / "hexagon-I.toml", {
+        "ring.corners": "rounded", "ring.corner_radius": 0.002,
+        "ring.edge_length_factors": [1.0, 1.001, 1.001, 1.0, 1.001, 1.001]})
+    ring = build_ring(scene)
+    from der.solvers.paths import trace_parameter_path
+
+    main = trace_parameter_path(scene, ring, RodModel(ring), "curvature.out_of_plane", 0.0,
+                                0.2, switch=False)[0]
+    pair = [p for p in main.points if p.event == "branch" and 0.13 < p.lam < 0.16]
+    assert len(pair) == 2 and not any(p.unrefined for p in pair)
+    assert sorted(p.lam for p in pair) == pytest.approx([0.14123, 0.14494], abs=2e-4)

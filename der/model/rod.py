@@ -66,7 +66,7 @@ class RodState:
         u, t, mref = K.transport_frames(x, self.u, self.t, self.mref)
         return RodState(x, theta, u, t, mref)
 
-    def retracted(self, dq) -> "RodState":
+    def retracted(self, dq, twist_turns_edges=True) -> "RodState":
         """The state reached from this one by ``dq``, moving edges by rotation.
 
         The node increments of ``dq`` are read as a stretch along each edge plus a rotation
@@ -81,8 +81,19 @@ class RodState:
         loop's closure gap (second order in the step) is spread over the edges normal to them
         (least squares), so lengths stay right to third order. ``retracted(dq) = moved(dq) +
         O(|dq|^2)``: Newton keeps its quadratic rate.
+
+        ``twist_turns_edges=False``: the edges turn by the bending part ``t_j x de_j / |e_j|``
+        only and ``dtheta`` is added to the twist angles (not exact for a rigid rotation, but
+        without the twist's second-order cross term in the positions): the fallback of the
+        continuation's event refinement, whose trial correctors beside a nearly double crossing
+        can fail with the coupled retraction (the imperfect rounded hexagon's split pair).
         """
         d = dq.reshape(self.n, 4)
+        if not twist_turns_edges:
+            x, _ = K.retract_positions(self.x, np.ascontiguousarray(d[:, :3]),
+                                       np.zeros(self.n), self.theta, self.u)
+            u, tt, mref = K.transport_frames(x, self.u, self.t, self.mref)
+            return RodState(x, np.ascontiguousarray(self.theta + d[:, 3]), u, tt, mref)
         return RodState(*K.retract_state(self.x, np.ascontiguousarray(d[:, :3]),
                                          np.ascontiguousarray(d[:, 3]), self.theta, self.u,
                                          self.t, self.mref))

@@ -87,11 +87,14 @@ def between(cont, a, b, tq, tl, ds, depth=0, b_on_plane=True):
     return [r[1] for r in out]
 
 
-def _on_plane(cont, a, tq, tl, sig, stability=True):
-    """The corrected point at arclength ``sig`` from ``a`` along (tq, tl), or None."""
-    pred = a.state.retracted(sig * tq)
+def _on_plane(cont, a, tq, tl, sig, stability=True, twist_turns_edges=True):
+    """The corrected point at arclength ``sig`` from ``a`` along (tq, tl), or None.
+    ``twist_turns_edges``: the retraction of the predictor and the corrector
+    (:meth:`der.model.rod.RodState.retracted`)."""
+    pred = a.state.retracted(sig * tq, twist_turns_edges)
     res = cont.correct(pred, a.lam + sig * tl, tq, tl,
-                       anchor=(a.state.q + sig * tq, a.lam + sig * tl))
+                       anchor=(a.state.q + sig * tq, a.lam + sig * tl),
+                       twist_turns_edges=twist_turns_edges)
     if res is None:
         return None
     ntq, ntl = cont.tangent(res[0], res[1], (tq, tl))
@@ -114,7 +117,10 @@ def refine(cont, a, tq, tl, ds, f, kind, iters=12, xtol=1e-5, b=None):
     path point at ``ds`` when it is on this arclength plane. Returns (arclength, point) or
     None."""
     def at(sig):
-        pt = _on_plane(cont, a, tq, tl, sig, stability=kind != "fold")
+        stab = kind != "fold"
+        pt = _on_plane(cont, a, tq, tl, sig, stability=stab)
+        if pt is None:  # beside a nearly double crossing: without the twist's cross term
+            pt = _on_plane(cont, a, tq, tl, sig, stability=stab, twist_turns_edges=False)
         return (None, None) if pt is None else (pt, f(pt))
 
     flo = f(a)

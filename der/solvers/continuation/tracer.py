@@ -133,7 +133,8 @@ class Continuation:
                          # a step at round-off level: the iterate cannot improve further
                          or (last_step < 1e-8 and res < 100 * tol))
 
-    def correct(self, state, lam, tq, tlam, anchor=None, fixed_lam=None):
+    def correct(self, state, lam, tq, tlam, anchor=None, fixed_lam=None,
+                twist_turns_edges=True):
         """Newton on the bordered system from (state, lam). With ``fixed_lam`` the arclength
         row is replaced by ``lam = fixed_lam``. ``anchor`` = (q0, lam0) of the arclength
         equation (the predictor's base point plus ds). Returns (state, lam, iters) or None.
@@ -144,7 +145,8 @@ class Continuation:
         state is then about 1e-10 from the solution), or when the last step was below 1e-8 (at
         round-off level) with the residual within 100 times that bound. Steps move edges by
         rotation (:meth:`RodState.retracted`), cut short of any contact. The factorisation made
-        at the converged state stays cached for the tangent and ``det K`` there."""
+        at the converged state stays cached for the tangent and ``det K`` there.
+        ``twist_turns_edges``: the retraction's (:meth:`RodState.retracted`)."""
         mu, glam, C, last_step = None, None, None, np.inf
         for it in range(1, self.max_newton + 1):
             E, g, bs, ok, b, crhs, floor = self._system(state, lam, glam)
@@ -173,7 +175,7 @@ class Continuation:
                     return None
                 if t < 1.0:
                     dq, dl = 0.9 * t * dq, 0.9 * t * dl
-            state = state.retracted(dq)
+            state = state.retracted(dq, twist_turns_edges)
             lam = lam + dl
             self.newton_total += 1
             last_step = max(np.abs(dq).max(), abs(dl))
