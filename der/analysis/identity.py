@@ -195,7 +195,7 @@ def configuration_distance(xa, xb, symmetries) -> tuple[float, int]:
 
 # ------------------------------------------------------------------------------ stacking
 
-def _frame(x):
+def ring_frame(x):
     """A frame intrinsic to the labelled centreline: origin its centroid, normal its axis of
     largest inertia, oriented so that the ring turns counter-clockwise in label order seen
     from above (its projected signed area positive)."""
@@ -239,12 +239,12 @@ def _crossings(x, skip):
 def stacking(ring, x, thickness, frame=None) -> str:
     """The stacking signature of the labelled centreline ``x`` (/ L): for every pair of parts
     (sides or corners) of the ring whose projections cross in the plane of the state's own
-    frame (:func:`_frame`, or ``frame`` = (origin, axes) to read it in another state's frame),
+    frame (:func:`ring_frame`, or ``frame`` = (origin, axes) to read it in another state's frame),
     which lies on top, e.g. ``"0>2 1>3"`` (part 0 above part 2 wherever they cross); ``=``
     where they cross closer than ``thickness`` (/ L: on each other, order undetermined by the
     model, which has no contact), ``~`` where the order differs from crossing to crossing.
     Parts are side indices, corners ``c0``, ``c1``, ...; the empty string: no crossings."""
-    c, E = _frame(x) if frame is None else frame
+    c, E = ring_frame(x) if frame is None else frame
     y = (x - c) @ E
     n = ring.sides
     labels = [str(k) if k < n else f"c{k - n}" for k in ring.edge_label]
@@ -285,7 +285,7 @@ def same_state(xa, xb, ring, thickness, tol=SAME_SHAPE) -> bool:
     R, ca, cb, rms = kabsch(xb, xa)
     if rms > tol:
         return False
-    frame = _frame(xa)
+    frame = ring_frame(xa)
     xb_on_a = (xb - ca) @ R.T + cb
     oa = definite_order(stacking(ring, xa, thickness, frame))
     ob = definite_order(stacking(ring, xb_on_a, thickness, frame))

@@ -289,21 +289,21 @@ def _stationary(model, w, gn, floor, pinned, escape_saddles, loosened=None):
         minimum = True
     except LinAlgError:
         minimum = False
-    used = w.tol if gn < w.tol else floor
-    if loosened is not None:
-        used = loosened[0]
+    if loosened is None:
+        used = w.tol if gn < w.tol else floor
+        msg = _converged_msg(gn, w.tol, used, w.last_step, floor)
+    else:
+        used, msg = loosened
     if minimum or not escape_saddles:
-        msg = (_converged_msg(gn, w.tol, used, w.last_step, floor) if loosened is None
-               else loosened[1]) + ("" if minimum else " (not a minimum)")
-        return w.result(True, "converged", msg, gn, used)
+        return w.result(True, "converged", msg + ("" if minimum else " (not a minimum)"), gn,
+                        used)
     lam_min, v = lowest_mode(model, w.s)
     if lam_min is None:
         return w.result(False, "escape_failed", f"a saddle (gradient {gn:.2e}) whose unstable "
                         f"mode could not be computed: {v}", gn, used)
     w.escapes += 1
     if lam_min >= 0 or w.escapes > 20:
-        return w.result(True, "converged", _converged_msg(gn, w.tol, used, w.last_step, floor)
-                        if loosened is None else loosened[1], gn, used)
+        return w.result(True, "converged", msg, gn, used)
     w.s, w.E, w.g = _escape(model, w.s, w.E, v)
     w.lam = 0.0
     w.last_step, w.at_floor = np.inf, 0

@@ -50,17 +50,18 @@ class DistinctState:
 
 def signature(ring, state) -> str:
     """Which side lies on top: the sign of each side midpoint's height above the ring's mean
-    plane, as a string like "+-+-". The plane is the nodes' least-squares plane through their
-    centroid (its normal the smallest principal axis, turned to +z), not z = const: a released
-    state may come out tilted, and its heights along z then read another pattern (the
-    alternating state of square-I read "-+--")."""
-    x = state.x - state.x.mean(0)
-    normal = np.linalg.eigh(x.T @ x)[1][:, 0]
-    normal = normal if normal[2] >= 0 else -normal
+    plane, as a string like "+-+-": along the normal of the state's own frame
+    (:func:`der.analysis.identity.ring_frame`, the axis of least spread through the centroid),
+    turned to +z. Not along z itself: a released state may come out tilted, and its heights
+    along z then read another pattern (the alternating state of square-I read "-+--")."""
+    from der.analysis.identity import ring_frame
+
+    c, E = ring_frame(state.x)
+    normal = E[:, 2] if E[2, 2] >= 0 else -E[:, 2]
     sig = ""
     for k in range(ring.sides):
         j = ring.side_start[k] + ring.edges_per_side // 2
-        z = float(x[j] @ normal)
+        z = float((state.x[j] - c) @ normal)
         sig += "+" if z > 1e-6 else ("-" if z < -1e-6 else "0")
     return sig
 

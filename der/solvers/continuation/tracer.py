@@ -347,9 +347,9 @@ class Continuation:
             return False
         turn = dataclasses.replace(prev, event="branch", turning=True)
         walk.ds = ds
+        i = len(walk.pts) - 1  # prev, the walk's last point (the leaving may append a start)
         if not self._leave_turning_point(walk, [turn], (walk.tq, walk.tl), progress):
             return False
-        i = next(k for k in range(len(walk.pts) - 1, -1, -1) if walk.pts[k] is prev)
         walk.pts[i] = turn
         return True
 
