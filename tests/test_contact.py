@@ -785,6 +785,27 @@ def test_atlas_reads_contact_from_the_contact_model():
     assert not atlas._contact(wide)[0] and bare._contact(wide)[0]
 
 
+def test_atlas_reads_every_stacking_order_in_contact():
+    """With [contact] the gaps stay above d, so the atlas reads the order of parts wherever
+    they cross (half of d as the threshold): the stacked circles' sides 1 and 3, which lie on
+    each other by the contact-free threshold (the section's larger side, ``=``), are ordered."""
+    import math
+
+    from der.analysis.identity import stacking
+    from der.solvers.atlas_identity import Atlas
+
+    ring, model, r = _stacked(5e-4)
+    over = ("mesh.nodes_per_edge=20", "curvature.out_of_plane=1.0", "states.budget_s=60")
+    atlas = Atlas(_scene("square-I", *over, "contact.thickness=5e-4"), math.inf)
+    bare = Atlas(_scene("square-I", *over), math.inf)
+    assert atlas.order_thick == pytest.approx(0.5 * model.contact.d)
+    with_contact = stacking(ring, r.state.x, atlas.order_thick)
+    without = stacking(ring, r.state.x, bare.order_thick)
+    assert "=" not in with_contact and "=" in without
+    orders = {item[0] + item[2]: item[1] for item in with_contact.split()}
+    assert orders["02"] in "<>" and orders["13"] in "<>"
+
+
 def test_bending_with_contact_reports_its_closest_approach():
     """``der bend`` with [contact]: the bending path's distances and first contact (the study
     passed the float G J / L where the contact summary calls a function of the angle, and

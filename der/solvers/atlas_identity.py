@@ -87,6 +87,12 @@ class Atlas:
         self.ring, self.model = build(scene)
         self.syms = design_symmetries(self.ring, self.model)
         self.thick = max(scene.section.width, scene.section.height) / scene.ring.edge_length
+        # how far apart crossing parts must be for their order to count (stacking signatures,
+        # the identity rule): without contact the section's larger side (closer, they lie on
+        # each other and the model cannot tell the order); with [contact] every gap stays
+        # above the thickness d, so half of it reads every crossing's order
+        c = self.model.contact
+        self.order_thick = self.thick if c is None else 0.5 * c.d
         m = self.spec.search_nodes_per_edge
         if m and m < scene.mesh.nodes_per_edge:
             mc = max(2, scene.mesh.nodes_per_corner * m // scene.mesh.nodes_per_edge)
@@ -198,7 +204,7 @@ class Atlas:
         ring = self.cring if coarse else self.ring
         for a in self.states:
             x = (self.to_coarse(a) if coarse else a.state)
-            if x is not None and same_state(x.x, state.x, ring, self.thick):
+            if x is not None and same_state(x.x, state.x, ring, self.order_thick):
                 return a.id
         return None
 
@@ -262,7 +268,7 @@ class Atlas:
                 break
         hit, dmin = self._contact(state.x)
         a = AtlasState(len(self.states), state, float(energy), min_eig,
-                       stacking(self.ring, state.x, self.thick), conf, sym, [search],
+                       stacking(self.ring, state.x, self.order_thick), conf, sym, [search],
                        bool(hit), float(dmin))
         self.states.append(a)
         if new_conf:
