@@ -799,3 +799,204 @@ def test_bending_with_contact_reports_its_closest_approach():
     assert c["bend_min_edge_distance_over_thickness"] >= 1 - 1e-3
     first = c["bend_contact_points"][0]
     assert first["kind"] == "contact" and 0 < first["param"] < 2 * np.pi
+
+
+# ------------------------------------------------------------ the barrier continued across kinks
+def _continued(x, xref, nodes, eps_x, d, dhat, kappa, w, want_hess=True):
+    types = kc.pair_types(xref, nodes, eps_x, d, dhat)
+    return kc.barrier_terms_typed(x, nodes, d, dhat, kappa, w, eps_x, types, want_hess)
+
+
+def _continued_fd(x, xref, nodes, eps_x, d, dhat, kappa, steps, seed):
+    """The continued barrier at ``x`` from ``xref``'s pieces: its energy against the numpy twin,
+    its gradient and Hessian against central differences."""
+    rng = np.random.default_rng(seed)
+    w = rng.uniform(0.5, 2.0, len(nodes))
+    e, g, hb = _continued(x, xref, nodes, eps_x, d, dhat, kappa, w)
+    assert 0 < e < np.inf
+    assert e == pytest.approx(ref.contact_barrier_continued_energy(
+        x, nodes, d, dhat, kappa, w, eps_x, xref), rel=1e-12)
+    n = len(x)
+    H = np.zeros((3 * n, 3 * n))
+    for m in range(len(nodes)):
+        idx = (3 * nodes[m][:, None] + np.arange(3)).ravel()
+        np.add.at(H, (idx[:, None], idx[None, :]), hb[m])
+    np.testing.assert_allclose(H, H.T, rtol=0, atol=1e-12 * np.abs(H).max())
+    v = rng.normal(size=(n, 3))
+    eg, eh = [], []
+    for s in steps:
+        ep, em = (ref.contact_barrier_continued_energy(x + t * v, nodes, d, dhat, kappa, w, eps_x,
+                                                       xref) for t in (s, -s))
+        eg.append(abs((ep - em) / (2 * s) - np.sum(g * v)) / abs(np.sum(g * v)))
+        gp, gm = (_continued(x + t * v, xref, nodes, eps_x, d, dhat, kappa, w, False)[1]
+                  for t in (s, -s))
+        hv = H @ v.ravel()
+        eh.append(np.linalg.norm(((gp - gm) / (2 * s)).ravel() - hv) / np.linalg.norm(hv))
+    _check_slope(np.array(eg), steps, 1e-8)
+    _check_slope(np.array(eh), steps, 1e-7)
+
+
+def _ring_of(*pts):
+    return np.array(pts, dtype=float)
+
+
+# (x at the reference, x where the pair has left the reference's piece, nodes, eps_x, pieces)
+CONTINUED = {
+    # a node whose foot passes the end of the edge: point-edge continued as point-line
+    "node-edge PE->PP": (_ring_of([0.9, 0.08, 0.01], [0, 0, 0], [1, 0, 0]),
+                         _ring_of([1.1, 0.07, 0.02], [0, 0, 0], [1, 0, 0]),
+                         [[0, 0, 1, 2]], [0.0], (kc.TYPE_PE, kc.TYPE_PP)),
+    # and back: point-point continued as the distance to that end
+    "node-edge PP->PE": (_ring_of([1.1, 0.07, 0.02], [0, 0, 0], [1, 0, 0]),
+                         _ring_of([0.9, 0.08, 0.01], [0, 0, 0], [1, 0, 0]),
+                         [[0, 0, 1, 2]], [0.0], (kc.TYPE_PP, kc.TYPE_PE)),
+    # crossing edges whose closest point on one passes its end: edge-edge <-> point-edge
+    "edge-edge EE->EP": (_ring_of([0, 0, 0], [1, 0, 0], [0.5, 0.9, 0.1], [0.5, -0.1, 0.1]),
+                         _ring_of([0, 0, 0], [1, 0, 0], [0.5, 1.1, 0.1], [0.5, 0.1, 0.1]),
+                         [[0, 1, 2, 3]], [0.0], (kc.TYPE_EE, kc.TYPE_EP)),
+    "edge-edge PE->EE": (_ring_of([0, 0, 0], [1, 0, 0], [1.05, -0.5, 0.1], [1.05, 0.5, 0.12]),
+                         _ring_of([0, 0, 0], [1, 0, 0], [0.95, -0.5, 0.1], [0.95, 0.5, 0.12]),
+                         [[0, 1, 2, 3]], [0.0], (kc.TYPE_PE, kc.TYPE_EE)),
+    # edges at 1 degree, mollified, turned to 2 degrees: the mollifier's polynomial continued
+    "mollified 1->2 deg": (
+        _ring_of([0, 0, 0], [1, 0, 0], [0.1, -0.00698, 0.1], [0.9, 0.00698, 0.1]),
+        _ring_of([0, 0, 0], [1, 0, 0], [0.1, -0.014, 0.1], [0.9, 0.014, 0.1]),
+        [[0, 1, 2, 3]], [1e-3 * 0.8 ** 2], (kc.TYPE_EE, kc.TYPE_EE)),
+}
+
+
+@pytest.mark.parametrize("name", list(CONTINUED))
+def test_continued_barrier_matches_twin_and_finite_differences(name):
+    """Off the reference's piece the continued barrier is its piece's smooth formula: the numba
+    kernel against its numpy twin and central differences; on the piece it is the barrier."""
+    xref, x, nodes, eps_x, (t_ref, t_x) = CONTINUED[name]
+    nodes, eps_x = np.array(nodes, np.int64), np.array(eps_x)
+    d, dhat = 0.05, 0.1
+    assert kc.closest_parameters(*xref[nodes[0]])[2] == t_ref
+    assert kc.closest_parameters(*x[nodes[0]])[2] == t_x
+    _continued_fd(x, xref, nodes, eps_x, d, dhat, 1.0, 10.0 ** -np.arange(3.0, 8.0), 3)
+    if "mollified" in name:  # the mollifier's side changed, not the type
+        c = [np.sum(np.cross(y[1] - y[0], y[3] - y[2]) ** 2) for y in (xref, x)]
+        assert c[0] < eps_x[0] < c[1]
+    else:  # it differs from the barrier at x, which is on another piece
+        e_plain = kc.barrier_terms(x, nodes, d, dhat, 1.0, np.ones(1), eps_x, False)[0]
+        e_cont = _continued(x, xref, nodes, eps_x, d, dhat, 1.0, np.ones(1), False)[0]
+        assert e_cont != pytest.approx(e_plain, rel=1e-6)
+    # on its own piece: exactly the barrier's terms
+    for y in (xref, x):
+        w = np.array([1.3])
+        plain = kc.barrier_terms(y, nodes, d, dhat, 1.0, w, eps_x, True)
+        cont = _continued(y, y, nodes, eps_x, d, dhat, 1.0, w)
+        for a, b in zip(plain, cont):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_barrier_hessian_jumps_at_a_kink_and_the_continued_one_does_not():
+    """A node sliding past the end of an edge: the barrier's Hessian jumps (it is C1 there),
+    the barrier continued from one side changes by O(step)."""
+    nodes, eps_x, w = np.array([[0, 0, 1, 2]]), np.zeros(1), np.ones(1)
+    d, dhat = 0.05, 0.1
+
+    def at(t):
+        return _ring_of([1.0 + t, 0.08, 0.01], [0, 0, 0], [1, 0, 0])
+
+    jumps, cont = [], []
+    for eps in (1e-3, 1e-4, 1e-5):
+        hm = kc.barrier_terms(at(-eps), nodes, d, dhat, 1.0, w, eps_x, True)[2][0]
+        hp = kc.barrier_terms(at(eps), nodes, d, dhat, 1.0, w, eps_x, True)[2][0]
+        hc = _continued(at(eps), at(-eps), nodes, eps_x, d, dhat, 1.0, w)[2][0]
+        jumps.append(np.abs(hp - hm).max() / np.abs(hm).max())
+        cont.append(np.abs(hc - hm).max() / np.abs(hm).max())
+    assert min(jumps) > 0.1
+    assert cont[-1] < 1e-3 and cont[0] / cont[-1] > 50  # O(step)
+
+
+def test_pair_types_and_pieces_of_the_contact_model():
+    """ContactModel.pieces counts the active pairs that changed piece or came within reach; the
+    continued terms equal the model's terms where none did."""
+    from der.analysis.contact_model import ContactModel
+
+    x0 = double_circle(40, 0.105, stagger=True)[0]
+    n = len(x0)
+    lbar = np.linalg.norm(np.roll(x0, -1, axis=0) - x0, axis=1)
+    cm = ContactModel(lbar, 0.5 * (lbar + np.roll(lbar, 1)), 0.1, 0.025, 1.0)
+    E, g, H, nodes = cm.terms(x0, True)
+    assert len(nodes) > 10 and 0 < E < np.inf
+    assert cm.pieces(x0, x0)[1] == 0
+    Ec, gc, Hc, nc = cm.terms_continued(x0, x0)
+    assert Ec == E and np.array_equal(gc, g) and np.array_equal(Hc, H) and np.array_equal(nc, nodes)
+    # one turn slid along the other by a quarter edge: the feet pass the edges' ends
+    th = np.arctan2(x0[:, 1], x0[:, 0])
+    rot = np.where(np.arange(n) < n // 2, 0.0, 0.25 * 2 * np.pi / 40)
+    x1 = x0.copy()
+    x1[:, 0] = np.cos(th + rot) * np.hypot(x0[:, 0], x0[:, 1])
+    x1[:, 1] = np.sin(th + rot) * np.hypot(x0[:, 0], x0[:, 1])
+    _, changed = cm.pieces(x1, x0)
+    assert changed > 0
+    E1 = cm.terms(x1)[0]
+    Ec1 = cm.terms_continued(x1, x0)[0]
+    assert np.isfinite(E1) and np.isfinite(Ec1) and Ec1 != E1
+
+
+def test_a_path_crosses_the_barriers_kinks_at_the_default_thickness():
+    """square-I at 16 per edge, d = h: the followed branch reaches the barrier at 0.475, where
+    pairs come within reach and change piece and the tangent turns at any step (cos ~0.6 to
+    0.9); the step across is taken (der.solvers.continuation.kinks) and both segments reach 0.6
+    without passing through."""
+    import der
+
+    s = der.load_scene(ROOT / "scenes" / "square-I.toml",
+                       {"mesh.nodes_per_edge": 16, "output.vtk": False, "contact.stiffness": 1.0})
+    p = der.path(s, stop=0.6, progress=False)
+    assert p.completed and all(r.completed for r in p.segments) and len(p.segments) == 2
+    assert p.segments[1].points[-1].lam == pytest.approx(0.6)
+    assert p.contact["path_min_edge_distance_over_thickness"] >= 1 - 1e-3
+    assert "contact" in [e.kind for e in p.events]
+
+
+def test_kink_steps_need_a_piece_change_and_a_continued_tangent():
+    """kinks.crossed refuses a step across which no active pair changed piece, and one too
+    long (kinks.MAX_DS) is not offered to it."""
+    from types import SimpleNamespace
+
+    from der.solvers.continuation import kinks
+
+    x0 = double_circle(40, 0.105, stagger=True)[0]
+    lbar = np.linalg.norm(np.roll(x0, -1, axis=0) - x0, axis=1)
+    from der.analysis.contact_model import ContactModel
+
+    cm = ContactModel(lbar, 0.5 * (lbar + np.roll(lbar, 1)), 0.1, 0.025, 1.0)
+    model = SimpleNamespace(contact=cm)
+    cont = SimpleNamespace(p=SimpleNamespace(model_at=lambda lam: model), _last_factored=None)
+    st = SimpleNamespace(x=x0)
+    prev = SimpleNamespace(state=st)
+    assert not kinks.crossed(cont, prev, st, 0.0, (None, 0.0), 0.97)  # no piece changed
+    assert kinks.continued_tangent(cont, st, 0.0, st, (None, 0.0)) is None  # nothing factored
+    assert kinks.MAX_DS <= 1e-4
+
+
+def test_hexagon_bending_ramp_with_contact_starts():
+    """hexagon-I's ramp of the natural curvature under the loads (0 -> 0.5) meets the barrier at
+    0.387, where pairs come within reach; it completes and the bending path starts."""
+    import der
+    from der.studies.bending import compute
+
+    s = der.load_scene(ROOT / "scenes" / "hexagon-I.toml",
+                       {"output.vtk": False, "contact.stiffness": 1.0})
+    res = compute(s, progress=False, stop=0.02)
+    assert res.ramp.completed and res.path is not None
+    assert res.ramp.points[-1].lam == pytest.approx(s.curvature.out_of_plane)
+
+
+@pytest.mark.slow
+def test_square_path_with_contact_completes_at_50_per_edge():
+    """benchmarks/bench_contact.py --on-off's path: 0 -> 1.2 at 50 per edge with contact, main
+    path and followed branch, every step across the barrier's kinks taken."""
+    import der
+
+    s = der.load_scene(ROOT / "scenes" / "square-I.toml",
+                       {"mesh.nodes_per_edge": 50, "output.vtk": False, "contact.stiffness": 1.0})
+    p = der.path(s, start=0.0, stop=1.2, progress=False)
+    assert p.completed and len(p.segments) >= 2
+    assert all(r.status in ("completed", "returned") for r in p.segments)
+    assert p.contact["path_min_edge_distance_over_thickness"] >= 1 - 1e-3

@@ -169,6 +169,58 @@ class ContactModel:
     def energy(self, x):
         return self.terms(x, False)[0]
 
+    def pieces(self, x, xref):
+        """The active pairs at ``x`` (:meth:`terms`' nodes) and how many of them are on
+        another piece of the barrier than at ``xref`` (:func:`der.kernels.contact.pair_types`:
+        distance type, the ends it fixes, the mollifier's side; where the barrier is only C1)
+        or were out of reach there (where it is C2, but its second derivative rises from zero
+        at a rate ``kappa / dhat``, on the path's scale as sharp as a kink): (nodes (M, 4), the
+        count)."""
+        from der.kernels.contact import pair_types
+
+        nodes = self.terms(x, True)[3]
+        if not len(nodes):
+            return nodes, 0
+        eps = self._eps_of(nodes)
+        a = pair_types(np.ascontiguousarray(x, dtype=float), nodes, eps, self.d, self.dhat)
+        b = pair_types(np.ascontiguousarray(xref, dtype=float), nodes, eps, self.d, self.dhat)
+        ty = a[:, 0].astype(int)
+        same = (ty == b[:, 0]) & (a[:, 3] == b[:, 3]) & (b[:, 4] == 1.0)
+        # the parameters a type fixes at an end: sigma but for TYPE_EP and EE, tau but for PE, EE
+        same &= (a[:, 1] == b[:, 1]) | (ty == 2) | (ty == 3)
+        same &= (a[:, 2] == b[:, 2]) | (ty == 1) | (ty == 3)
+        return nodes, int((~same).sum())
+
+    def _eps_of(self, nodes):
+        """The mollifier thresholds of pairs given by their nodes (0 for node-edge pairs)."""
+        from der.analysis.contact import mollifier_eps
+
+        ee = nodes[:, 0] != nodes[:, 1]
+        eps = np.zeros(len(nodes))
+        eps[ee] = mollifier_eps(self.lbar, nodes[ee, 0], nodes[ee, 2])
+        return eps
+
+    def terms_continued(self, x, xref):
+        """(energy, gradient, Hessian blocks, nodes) at ``x`` as :meth:`terms`, of the barrier
+        continued smoothly from the pieces its pairs are on at ``xref``
+        (:func:`der.kernels.contact.barrier_terms_typed`): across a kink of the barrier (a pair
+        whose closest point passes an end of an edge, or whose mollifier's threshold is crossed,
+        where the barrier is only C1) the one-sided terms from ``xref``'s side; pairs out of reach
+        at ``xref`` are left out."""
+        from der.kernels.contact import barrier_terms_typed, pair_types
+
+        x = np.ascontiguousarray(x, dtype=float)
+        if self.lower_bound(x) >= self.d + self.dhat:
+            return 0.0, np.zeros((self.n, 3)), np.zeros((0, 12, 12)), np.zeros((0, 4), np.int64)
+        pl = self._valid_list(x)[0] or self._new_list(x)
+        types = pair_types(np.ascontiguousarray(xref, dtype=float), pl.nodes, pl.eps, self.d,
+                           self.dhat)
+        E, g, H = barrier_terms_typed(x, pl.nodes, self.d, self.dhat, self.kappa, pl.weight,
+                                      pl.eps, types, True)
+        keep = np.any(H != 0.0, axis=(1, 2))
+        return E, g, H[keep], pl.nodes[keep]
+
+
     def min_distance(self, x):
         """(smallest segment distance between edges more than ``skip`` apart, its pair)."""
         _, dmin, pair = self_contact(x, self.d, self.skip)

@@ -31,13 +31,14 @@ from numba import njit
 
 from der.kernels.contact_ccd import additive_ccd
 from der.kernels.contact_distance import (PARALLEL_EPS, TYPE_EE, TYPE_EP, TYPE_PE, TYPE_PP,
-                                          closest_parameters, pair_distances, quad_distances,
-                                          segment_distance, segment_distances)
+                                          _distance_at, closest_parameters, pair_distances,
+                                          quad_distances, segment_distance, segment_distances)
 
 __all__ = ["PARALLEL_EPS", "TYPE_EE", "TYPE_EP", "TYPE_PE", "TYPE_PP", "additive_ccd",
            "barrier", "barrier_energy", "barrier_energy_grad_hess", "barrier_terms",
-           "closest_parameters", "mollified_pair_barrier", "mollifier", "pair_barrier",
-           "pair_distances", "quad_distances", "segment_distance", "segment_distances"]
+           "barrier_terms_typed", "closest_parameters", "mollified_pair_barrier", "mollifier",
+           "pair_barrier", "pair_barrier_at", "pair_distances", "pair_types", "quad_distances",
+           "segment_distance", "segment_distances", "typed_parameters"]
 
 
 @njit(cache=True)
@@ -70,6 +71,15 @@ def pair_barrier(p0, p1, q0, q1, d, dhat, kappa, want_hess, grad, hess):
         The energy: 0 if the gap is at least ``dhat``, ``+inf`` if it is not positive.
     """
     sig, tau, ty = closest_parameters(p0, p1, q0, q1)
+    return pair_barrier_at(p0, p1, q0, q1, sig, tau, ty, d, dhat, kappa, want_hess, grad,
+                           hess)
+
+
+@njit(cache=True)
+def pair_barrier_at(p0, p1, q0, q1, sig, tau, ty, d, dhat, kappa, want_hess, grad, hess):
+    """:func:`pair_barrier` with the closest-point parameters ``sig, tau`` and distance type
+    ``ty`` given: those of :func:`closest_parameters`, or a type continued off its region
+    (:func:`typed_parameters`), where the same formulas are the smooth continuation."""
     c = np.array([1.0 - sig, sig, tau - 1.0, -tau])
     w = np.empty(3)
     a = np.empty(3)
@@ -170,6 +180,23 @@ def mollified_pair_barrier(p0, p1, q0, q1, d, dhat, kappa, eps_x, want_hess, gra
     ``eps_x = 1e-3 |a_rest|^2 |b_rest|^2``. Arguments and return as :func:`pair_barrier`.
     """
     e = pair_barrier(p0, p1, q0, q1, d, dhat, kappa, want_hess, grad, hess)
+    return _mollified(p0, p1, q0, q1, e, eps_x, -1, want_hess, grad, hess)
+
+
+@njit(cache=True)
+def _mollifier_in(c, eps_x, region):
+    """:func:`mollifier` on its side of ``eps_x`` (``region`` -1), or continued from one side:
+    its polynomial (``region`` 1) or 1 (``region`` 0) whatever ``c``."""
+    if region == 0 or (region < 0 and c >= eps_x):
+        return 1.0, 0.0, 0.0
+    return (2.0 - c / eps_x) * c / eps_x, 2.0 / eps_x - 2.0 * c / (eps_x * eps_x), -2.0 / (
+        eps_x * eps_x)
+
+
+@njit(cache=True)
+def _mollified(p0, p1, q0, q1, e, eps_x, region, want_hess, grad, hess):
+    """The barrier ``e`` of a pair with its gradient ``grad`` and Hessian ``hess`` (in place)
+    times the mollifier (:func:`_mollifier_in` with ``region``): the product's."""
     if eps_x <= 0.0 or e == 0.0 or e == np.inf:
         return e
     a = np.empty(3)
@@ -184,7 +211,7 @@ def mollified_pair_barrier(p0, p1, q0, q1, d, dhat, kappa, eps_x, want_hess, gra
     n1 = a[2] * b[0] - a[0] * b[2]
     n2 = a[0] * b[1] - a[1] * b[0]
     c = n0 * n0 + n1 * n1 + n2 * n2
-    m0, m1, m2 = mollifier(c, eps_x)
+    m0, m1, m2 = _mollifier_in(c, eps_x, region)
     if m1 == 0.0:
         return e
     gc = np.empty(12)  # gradient of c: dc/da = 2 bb a - 2 ab b, dc/db = 2 aa b - 2 ab a
@@ -267,6 +294,101 @@ def barrier_terms(x, nodes, d, dhat, kappa, weight, eps_x, want_hess):
         nd = nodes[k]
         ek = mollified_pair_barrier(x[nd[0]], x[nd[1]], x[nd[2]], x[nd[3]], d, dhat, kappa,
                                     eps_x[k], want_hess, g, h)
+        if ek == 0.0:
+            continue
+        wk = weight[k]
+        e += wk * ek
+        if ek != np.inf:
+            _accumulate(k, nd, wk, g, h, want_hess, grad, hess)
+    return e, grad, hess
+
+
+@njit(cache=True)
+def typed_parameters(p0, p1, q0, q1, ty, sig0, tau0):
+    """Closest-point parameters of segments ``p0-p1``, ``q0-q1`` for the distance type ``ty``
+    continued off its region: the parameters it fixes at the ends it fixes (``sig0``, ``tau0``,
+    0 or 1) and the free ones unclamped (the foot of the perpendicular on the line, or the
+    lines' closest points). On its own region this is :func:`closest_parameters`; the barrier
+    at these parameters (:func:`pair_barrier_at`) is the smooth continuation of its piece.
+    Parallel edges (``|a x b|^2 <= PARALLEL_EPS |a|^2 |b|^2``) have no edge-edge piece: for
+    ``TYPE_EE`` their own parameters and type are returned."""
+    a0, a1, a2 = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
+    b0, b1, b2 = q1[0] - q0[0], q1[1] - q0[1], q1[2] - q0[2]
+    r0, r1, r2 = p0[0] - q0[0], p0[1] - q0[1], p0[2] - q0[2]
+    aa = a0 * a0 + a1 * a1 + a2 * a2
+    bb = b0 * b0 + b1 * b1 + b2 * b2
+    ab = a0 * b0 + a1 * b1 + a2 * b2
+    if ty == TYPE_PE and bb > 0.0:
+        return sig0, (b0 * r0 + b1 * r1 + b2 * r2 + sig0 * ab) / bb, TYPE_PE
+    if ty == TYPE_EP and aa > 0.0:
+        return (tau0 * ab - (a0 * r0 + a1 * r1 + a2 * r2)) / aa, tau0, TYPE_EP
+    if ty == TYPE_EE:
+        n0, n1, n2 = a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+        nn = n0 * n0 + n1 * n1 + n2 * n2
+        if aa > 0.0 and bb > 0.0 and nn > PARALLEL_EPS * aa * bb:
+            sig = -((b1 * n2 - b2 * n1) * r0 + (b2 * n0 - b0 * n2) * r1
+                    + (b0 * n1 - b1 * n0) * r2) / nn
+            tau = -((a1 * n2 - a2 * n1) * r0 + (a2 * n0 - a0 * n2) * r1
+                    + (a0 * n1 - a1 * n0) * r2) / nn
+            return sig, tau, TYPE_EE
+        return closest_parameters(p0, p1, q0, q1)
+    if ty == TYPE_PP:
+        return sig0, tau0, TYPE_PP
+    return closest_parameters(p0, p1, q0, q1)
+
+
+@njit(cache=True)
+def pair_types(x, nodes, eps_x, d, dhat):
+    """The piece each pair's barrier is on at ``x``: (M, 5) float of its distance type
+    (``TYPE_*``), ``sigma`` and ``tau`` (:func:`closest_parameters`), its mollifier's side
+    (1 below ``eps_x``, 0 above or without one) and whether it is within reach (1 if its gap
+    ``D - d`` is below ``dhat``), for :func:`barrier_terms_typed`."""
+    m = nodes.shape[0]
+    out = np.empty((m, 5))
+    for k in range(m):
+        nd = nodes[k]
+        p0, p1, q0, q1 = x[nd[0]], x[nd[1]], x[nd[2]], x[nd[3]]
+        sig, tau, ty = closest_parameters(p0, p1, q0, q1)
+        below = 0.0
+        if eps_x[k] > 0.0:
+            c = 0.0
+            for j in range(3):
+                aj = p1[(j + 1) % 3] - p0[(j + 1) % 3]
+                ak = p1[(j + 2) % 3] - p0[(j + 2) % 3]
+                bj = q1[(j + 1) % 3] - q0[(j + 1) % 3]
+                bk = q1[(j + 2) % 3] - q0[(j + 2) % 3]
+                nj = aj * bk - ak * bj
+                c += nj * nj
+            below = 1.0 if c < eps_x[k] else 0.0
+        near = 1.0 if _distance_at(p0, p1, q0, q1, sig, tau) - d < dhat else 0.0
+        out[k, 0], out[k, 1], out[k, 2], out[k, 3], out[k, 4] = ty, sig, tau, below, near
+    return out
+
+
+@njit(cache=True)
+def barrier_terms_typed(x, nodes, d, dhat, kappa, weight, eps_x, types, want_hess):
+    """:func:`barrier_terms` with every pair on the piece ``types`` gives it (:func:`pair_types`
+    at another state: its distance type continued, :func:`typed_parameters`, and its
+    mollifier's side; a pair out of reach there is left out, its barrier continued as zero):
+    the smooth continuation of the barrier from that state's pieces, equal to
+    :func:`barrier_terms` wherever no pair has left its piece or come within reach. Arguments
+    and returns as :func:`barrier_terms`."""
+    n = x.shape[0]
+    m = nodes.shape[0]
+    grad = np.zeros((n, 3))
+    hess = np.zeros((m if want_hess else 0, 12, 12))
+    g = np.empty(12)
+    h = np.empty((12, 12))
+    e = 0.0
+    for k in range(m):
+        if types[k, 4] == 0.0:
+            continue
+        nd = nodes[k]
+        p0, p1, q0, q1 = x[nd[0]], x[nd[1]], x[nd[2]], x[nd[3]]
+        sig, tau, ty = typed_parameters(p0, p1, q0, q1, int(types[k, 0]), types[k, 1],
+                                        types[k, 2])
+        ek = pair_barrier_at(p0, p1, q0, q1, sig, tau, ty, d, dhat, kappa, want_hess, g, h)
+        ek = _mollified(p0, p1, q0, q1, ek, eps_x[k], int(types[k, 3]), want_hess, g, h)
         if ek == 0.0:
             continue
         wk = weight[k]

@@ -202,6 +202,61 @@ def contact_barrier_terms_energy(x, nodes, d, dhat, kappa, weight, eps_x):
     return float(np.sum(weight * kappa * b))
 
 
+def _distance_pieces(p0, p1, q0, q1, unclamped):
+    """The nine candidate distances of :func:`segment_distances_all_pieces` (M, 9): four
+    point-point, four point-line (p0 and p1 against q's line, q0 and q1 against p's), one
+    line-line; a point-line or line-line candidate whose foot falls outside its segments is
+    ``inf`` unless ``unclamped`` (its line's distance all the same)."""
+    def dot(u, v):
+        return np.einsum("ij,ij->i", u, v)
+
+    cands = [np.linalg.norm(u - v, axis=1) for u in (p0, p1) for v in (q0, q1)]
+    for pt, e0, e1 in ((p0, q0, q1), (p1, q0, q1), (q0, p0, p1), (q1, p0, p1)):
+        u = e1 - e0
+        with np.errstate(divide="ignore", invalid="ignore"):  # zero-length edges: no foot
+            t = dot(pt - e0, u) / dot(u, u)
+            dl = np.linalg.norm(np.cross(pt - e0, u), axis=1) / np.linalg.norm(u, axis=1)
+        cands.append(np.where(unclamped | ((t > 0) & (t < 1)), dl, np.inf))
+    a, b, r = p1 - p0, q1 - q0, p0 - q0
+    n = np.cross(a, b)
+    nn = dot(n, n)
+    ok = nn > CONTACT_PARALLEL_EPS * dot(a, a) * dot(b, b)
+    nns = np.where(ok, nn, 1.0)
+    s = -dot(np.cross(b, n), r) / nns
+    t = -dot(np.cross(a, n), r) / nns
+    inside = ok & (unclamped | ((s > 0) & (s < 1) & (t > 0) & (t < 1)))
+    cands.append(np.where(inside, np.abs(dot(r, n)) / np.sqrt(nns), np.inf))
+    return np.stack(cands, axis=1)
+
+
+def contact_barrier_continued_energy(x, nodes, d, dhat, kappa, weight, eps_x, xref):
+    """Numpy twin of the energy of :func:`der.kernels.contact.barrier_terms_typed` with the
+    pieces of :func:`der.kernels.contact.pair_types` at ``xref``: each pair's distance is the
+    candidate that is the segment distance at ``xref`` (the smallest of the nine), taken at ``x``
+    without its foot's bounds; its mollifier is the polynomial if ``|a x b|^2`` was below
+    ``eps_x`` at ``xref``, else 1; a pair whose gap was not below ``dhat`` at ``xref`` is left
+    out."""
+    def at(y):
+        return tuple(y[nodes[:, k]] for k in range(4))
+
+    cref = _distance_pieces(*at(xref), False)
+    piece = np.argmin(cref, axis=1)
+    near = cref[np.arange(len(nodes)), piece] - d < dhat
+    p0, p1, q0, q1 = at(x)
+    D = _distance_pieces(p0, p1, q0, q1, True)[np.arange(len(nodes)), piece]
+    g = D - d
+    act = near & (g > 0) & (g < dhat)
+    gs = np.where(act, g, dhat)
+    b = np.where(act, -(gs - dhat) ** 2 * np.log(gs / dhat), 0.0)
+    r0, r1, s0, s1 = at(xref)
+    below = np.sum(np.cross(r1 - r0, s1 - s0) ** 2, axis=1) < eps_x
+    c = np.sum(np.cross(p1 - p0, q1 - q0) ** 2, axis=1)
+    eps = np.where(eps_x > 0, eps_x, 1.0)
+    m = np.where((eps_x > 0) & below, 2 * c / eps - c ** 2 / eps ** 2, 1.0)
+    b = np.where(near & (g <= 0), np.inf, m * b)
+    return float(np.sum(weight * kappa * b))
+
+
 # ---------------------------------------------------------------- the rest state (kernels.rest)
 
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from der.solvers.continuation import branching, events
+from der.solvers.continuation import branching, events, kinks
 from der.solvers.continuation.bordered import BorderedSolver
 from der.solvers.continuation.constraints import Gauge
 from der.solvers.continuation.records import PathPoint, PathResult, StepControl
@@ -411,7 +411,11 @@ class Continuation:
                     nt = (-nt[0], -nt[1])
                 forward = self.w * tq @ sq + tl * sl > 0
                 cosang = self.w * nt[0] @ tq + nt[1] * tl
-                if forward and cosang > min_cos and drift < max_drift * ds:
+                ok = forward and cosang > min_cos and drift < max_drift * ds
+                if not ok and forward and not leaving and drift < ds and ds <= kinks.MAX_DS:
+                    # across a kink of the contact barrier, whose tangent jumps (kinks.py)
+                    ok = kinks.crossed(self, prev, res[0], res[1], (tq, tl), min_cos)
+                if ok:
                     end = self._end_passed(walk, res[1])
                     if end is None:
                         return res, nt, None

@@ -1,0 +1,68 @@
+"""Steps across a kink of the contact barrier.
+
+The barrier (der.kernels.contact) is C2 in each pair's distance but only C1 where a pair
+changes piece: its closest point passes an end of an edge (the distance type changes, as in
+IPC) or its mollifier's threshold is crossed. The Hessian jumps there, and so does the path's
+tangent: every step across is refused by the tangent test, however short. Such a step is
+accepted when the jump is the kink's and no other: some active pair is on another piece at the
+new point than at the last (:meth:`ContactModel.pieces`), and the tangent at the new point of
+the barrier continued smoothly from the last point's pieces
+(:meth:`ContactModel.terms_continued`) is within the test's cosine of the last tangent. Across
+a kink that continued path is the path before it, so its tangent turns no more than along any
+smooth stretch; a corrector that jumped to another branch would land away from it, and is
+refused as before.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+MAX_DS = 1e-4  # a step this short at most crosses a kink: the path on either side is resolved
+
+
+def continued_tangent(cont, state, lam, ref, prev):
+    """The unit tangent at (state, lam) of the path of the model whose barrier is continued from
+    the pieces of the state ``ref`` (oriented along ``prev`` = (tq, tlam)), or None if its
+    factorisation fails. Uses the factorisation's local Hessians and ``dg/dlam`` of the tangent
+    just computed at the point (``cont.tangent``) and refactors the shared solver, so the cached
+    factorisation is dropped."""
+    last = cont._last_factored
+    if last is None or last[0] is not state or last[1] != lam or cont._glam is None:
+        return None
+    _, _, hv, hs, bs, _ = last[2]
+    model = cont.p.model_at(lam)
+    _, _, H, nodes = model.contact.terms_continued(state.x, ref.x)
+    cont._last_factored = None
+    ok = bs.factor(hv, hs, (H, nodes) if len(nodes) else None)
+    cont.factorizations += 1
+    if not ok:
+        return None
+    clam = np.array([r.clam for r in bs.rows])
+    b = np.concatenate([cont._glam, -clam])
+    tq, tlam = prev
+    nd = bs.nd
+    c = np.concatenate([cont.w * tq, np.zeros(bs.nc)])
+    z, dl = bs.solve(b, c, tlam, np.zeros(nd + bs.nc), 1.0)
+    dq = z[:nd]
+    nrm = math.sqrt(cont.w * dq @ dq + dl * dl)
+    if not np.isfinite(nrm) or nrm == 0.0:
+        return None
+    dq, dl = dq / nrm, dl / nrm
+    if cont.w * dq @ tq + dl * tlam < 0:
+        dq, dl = -dq, -dl
+    return dq, dl
+
+
+def crossed(cont, prev, state, lam, prev_tangent, min_cos):
+    """Did the step from the point ``prev`` to (state, lam), refused by the tangent test, cross
+    a kink of the barrier and nothing else (module docstring)? ``state`` must be the point of
+    the last ``cont.tangent`` call."""
+    contact = cont.p.model_at(lam).contact
+    if contact is None or contact.pieces(state.x, prev.state.x)[1] == 0:
+        return False
+    t = continued_tangent(cont, state, lam, prev.state, prev_tangent)
+    if t is None:
+        return False
+    tq, tl = prev_tangent
+    return cont.w * t[0] @ tq + t[1] * tl > min_cos
