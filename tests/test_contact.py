@@ -1000,3 +1000,18 @@ def test_square_path_with_contact_completes_at_50_per_edge():
     assert p.completed and len(p.segments) >= 2
     assert all(r.status in ("completed", "returned") for r in p.segments)
     assert p.contact["path_min_edge_distance_over_thickness"] >= 1 - 1e-3
+
+
+def test_smallest_step_defaults_to_1e_9_with_contact():
+    """path.ds_min and bending.ds_min: 1e-6 without [contact], 1e-9 with it (its folds are sharp
+    on the scale of the gap), a value given kept; the resolved value is in the scene's TOML."""
+    import der
+
+    f = ROOT / "scenes" / "square-I.toml"
+    off = der.load_scene(f).with_table("path").with_table("bending")
+    on = der.load_scene(f, {"contact.stiffness": 1.0}).with_table("path").with_table("bending")
+    assert (off.path.ds_min, off.bending.ds_min) == (1e-6, 1e-6)
+    assert (on.path.ds_min, on.bending.ds_min) == (1e-9, 1e-9)
+    given = der.load_scene(f, {"contact.stiffness": 1.0, "path.ds_min": 1e-7}).with_table("path")
+    assert given.path.ds_min == 1e-7
+    assert der.load_scene(on.to_toml()).path.ds_min == 1e-9

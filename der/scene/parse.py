@@ -10,7 +10,8 @@ from pathlib import Path
 from der.scene.errors import SceneError
 from der.scene.mesh import mesh_problem
 from der.scene.overrides import apply_overrides, parse_overrides
-from der.scene.schema import DEFAULTED_TABLES, REQUIRED, REQUIRED_TABLES, SCHEMA, Bad, check_value
+from der.scene.schema import (DEFAULTED_TABLES, DS_MIN, DS_MIN_CONTACT, REQUIRED, REQUIRED_TABLES,
+                              SCHEMA, Bad, check_value)
 from der.scene.specs import (BendingSpec, BvpSpec, CompareSpec, ContactSpec, CurvatureSpec,
                              DynamicsSpec, MaterialSpec, MeshSpec, OutputSpec, PathSpec, RelaxSpec,
                              RingSpec, STUDIES, SectionSpec, StabilitySpec, StatesSpec)
@@ -142,6 +143,10 @@ class _Parser:
             if t and (t in d or t in DEFAULTED_TABLES):
                 tables[t] = self.table(d, t)
                 data[t] = {k: v for k, v in tables[t].items() if v is not None}
+        for t in ("path", "bending"):  # the smallest step: its default depends on [contact]
+            if t in tables and tables[t]["ds_min"] is None:
+                tables[t]["ds_min"] = DS_MIN_CONTACT if "contact" in tables else DS_MIN
+                data[t]["ds_min"] = tables[t]["ds_min"]
         ring = self.ring(tables["ring"])
         self.slenderness(ring, tables["section"])
         data["ring"]["edge_length_factors"] = list(ring.edge_length_factors)

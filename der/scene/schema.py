@@ -161,6 +161,9 @@ PATH_PARAMS = ("curvature.out_of_plane", "curvature.in_plane", "section.height",
 BVP_PARAMS = ("curvature.out_of_plane",)
 
 POS = number(gt=0.0)
+# the smallest continuation step of [path] and [bending] by default; with [contact] smaller: the
+# barrier makes a path's folds sharp on the scale of the gap (docs/contact.md)
+DS_MIN, DS_MIN_CONTACT = 1e-6, 1e-9
 NONNEG = number(ge=0.0)
 FINITE = number()
 
@@ -216,7 +219,7 @@ SCHEMA = {
         "from": (FINITE, 0.0),
         "to": (FINITE, 2.0),
         "ds": (POS, 0.01),
-        "ds_min": (POS, 1e-6),
+        "ds_min": (POS, None),  # None: DS_MIN, or DS_MIN_CONTACT with [contact]
         "ds_max": (POS, 0.05),
         "max_points": (number(integer=True, ge=2), 5000),
         "stability": (boolean, True),
@@ -229,7 +232,7 @@ SCHEMA = {
         "at": (choice("auto", "edges", "corners"), "auto"),
         "points": (bend_points, "auto"),
         "ds": (POS, 0.02),
-        "ds_min": (POS, 1e-6),
+        "ds_min": (POS, None),  # None: DS_MIN, or DS_MIN_CONTACT with [contact]
         "ds_max": (POS, 0.1),
         "max_points": (number(integer=True, ge=2), 5000),
         "animate": (boolean, True),
