@@ -143,10 +143,10 @@ def _chol(ab, sig):
     definite."""
     from scipy.linalg import LinAlgError, cholesky_banded
 
-    m = ab.copy()
+    m = ab.copy(order="F")  # LAPACK's layout: factored in place, no second copy
     m[-1] -= sig
     try:
-        return cholesky_banded(m, lower=False, check_finite=False)
+        return cholesky_banded(m, overwrite_ab=True, lower=False, check_finite=False)
     except LinAlgError:
         return None
 
@@ -197,7 +197,8 @@ class _ShiftedHessian:
         self.ab, self.layout, self.Q, self.sigma, self.c = ab, layout, Q, sigma, c
         self.nd = ab.shape[1]
         self.deadline = deadline
-        self.Qb = np.ascontiguousarray(Q[np.argsort(layout.pos)])  # row order: Qb = to_band(Q)
+        self.Qb = np.empty_like(Q)
+        self.Qb[layout.pos] = Q  # row order: Qb = to_band(Q)
         self.Qbt = np.ascontiguousarray(self.Qb.T)
 
     @classmethod
@@ -285,11 +286,11 @@ class _ShiftedHessian:
 
     def hmv_rigid(self):
         """H Q in the band's row order (Q's columns: the rigid modes)."""
-        from der.kernels.banded import matvec
+        from der.kernels.banded import matmat
 
         if not self.Qb.shape[1]:
             return np.zeros((self.nd, 0))
-        return np.column_stack([matvec(self.ab, np.ascontiguousarray(q)) for q in self.Qbt])
+        return matmat(self.ab, self.Qbt)
 
     def _hmv_band(self, v):
         from der.kernels.banded import matvec

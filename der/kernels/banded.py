@@ -21,6 +21,29 @@ def matvec(ab, x):
 
 
 @njit(cache=True)
+def matmat(ab, xt):
+    """``A X`` for the columns of ``X`` given as the rows of ``xt`` (m, n); returns (n, m)."""
+    w, n = ab.shape
+    bw = w - 1
+    m = xt.shape[0]
+    x = np.ascontiguousarray(xt.T)
+    y = np.zeros((n, m))
+    acc = np.empty(m)
+    for j in range(n):
+        d = ab[bw, j]
+        for k in range(m):
+            acc[k] = d * x[j, k]
+        for i in range(max(0, j - bw), j):
+            v = ab[bw + i - j, j]
+            for k in range(m):
+                y[i, k] += v * x[j, k]
+                acc[k] += v * x[i, k]
+        for k in range(m):
+            y[j, k] += acc[k]
+    return y
+
+
+@njit(cache=True)
 def scatter_banded(hv, hs, vdofs, edofs, pos, bw, ab):
     """Add the local Hessians into LAPACK upper banded storage ``ab`` (bw + 1, 4N) of the matrix
     permuted by ``pos`` (pos[k] = row of dof k), i.e. ab[bw + pos[r] - pos[c], pos[c]] for
