@@ -83,8 +83,14 @@ def test_warm_started_eigensolver_agrees_with_the_cold_one_along_a_path(build):
     """ARPACK started from the previous point's modes (the path's stability function) returns
     the eigenvalues of a cold start, to 1e-8, at every point of square-I's path 0 -> 0.6 (its
     first branch point, ~0.22, on the way: an eigenvalue through zero), with the same index;
-    and a start from modes of the wrong size, or of zeros, falls back to the fixed start.
-    Measured (25 nodes per edge): they agree to ~1e-14."""
+    at the last point (0.6) both copies of the symmetric square's degenerate pair (0.3379) are
+    found, as a dense eigensolver finds them; and a start from modes of the wrong size, or of
+    zeros, falls back to the fixed start. Measured (25 nodes per edge): they agree to ~1e-14,
+    and with the dense reference to 5e-9 (its own round-off, eps max|H|). (A single-vector
+    Krylov method sees one copy of an exactly double eigenvalue until round-off brings in the
+    other: ARPACK at a residual tolerance of 1e-6 in a space of 12 vectors stops before that
+    and returns the next eigenvalue in its place, so square-I's index at 1.11 came out 3
+    instead of 4.)"""
     from der.solvers.continuation import Continuation, Problem, StepControl
     from der.solvers.paths import _stability_fn
 
@@ -102,6 +108,13 @@ def test_warm_started_eigensolver_agrees_with_the_cold_one_along_a_path(build):
         worst = max(worst, float(np.abs(cold.eigenvalues - p.eigs).max()))
     assert worst < 1e-8, worst
     p, m = pts[-1], cont.p.model_at(pts[-1].lam)
+    _, _, hv, hs = m.local_hessians(p.state)
+    H = m.csr(hv, hs).toarray()
+    Q = m.rigid_modes(p.state)
+    Z = np.linalg.svd(np.eye(H.shape[0]) - Q @ Q.T)[0][:, :H.shape[0] - 6]
+    ref = np.linalg.eigvalsh(Z.T @ H @ Z)[:5]
+    assert ref[3] - ref[2] < 1e-8 * ref[2] and ref[4] - ref[3] > 0.1, ref  # a double pair
+    assert np.abs(p.eigs - ref[:4]).max() < 1e-7, (p.eigs, ref)
     cold = stability(m, p.state, 4, equilibrium_known=True)
     for bad in (np.ones((7, 3)), np.zeros((4 * ring.n_nodes, 2))):
         st = stability(m, p.state, 4, equilibrium_known=True, start_modes=bad)
