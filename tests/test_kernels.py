@@ -281,3 +281,14 @@ def test_retract_state_matches_its_numpy_twin(build, ring_key):
             s.t, s.mref)
     for a, b in zip(K.retract_state(*args), Rf.retract_state(*args)):
         assert np.abs(a - b).max() < 1e-12
+
+
+def test_rigid_basis_kernel_matches_its_numpy_twin(build):
+    """der.kernels.rod.rigid_basis against reference.rigid_basis (the same orthonormal basis,
+    column by column) at a perturbed state of each test ring, and orthonormal."""
+    for key in RINGS:
+        s = Case(build, key).s
+        Q = K.rigid_basis(s.x, s.t)
+        Qr = R.rigid_basis(s.x, s.t)
+        assert np.abs(Q - Qr).max() < 1e-13
+        assert np.abs(Q.T @ Q - np.eye(6)).max() < 1e-13

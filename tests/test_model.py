@@ -106,6 +106,29 @@ def test_banded_equals_csr(build, key):
     assert bw <= 24  # the folded order keeps the loop's wrap-around in a narrow band
 
 
+@pytest.mark.parametrize("key", list(SCENES))
+def test_pin_gauge_adds_the_gauge_springs(build, key):
+    """pin_gauge (its kernel) adds k = max |H_ii| on node 0's and edge 0's dofs and
+    k (I - t0 t0^T) on node 1's position, in the dense matrix of the natural dof order."""
+    from der.model.assembly import pin_gauge
+
+    _, ring, model = build(*SCENES[key])
+    s = perturbed(ring)
+    _, _, hv, hs = model.local_hessians(s)
+    H = model.csr(hv, hs).toarray()
+    ab = model.banded(hv, hs)
+    pin_gauge(model.layout, s.t[0], ab)
+    bw, nd = model.bw, 4 * ring.n_nodes
+    P = np.zeros((nd, nd))
+    for c in range(nd):
+        for r in range(max(0, c - bw), c + 1):
+            P[r, c] = P[c, r] = ab[bw + r - c, c]
+    k = np.abs(np.diag(H)).max()
+    H[range(4), range(4)] += k
+    H[4:7, 4:7] += k * (np.eye(3) - np.outer(s.t[0], s.t[0]))
+    assert np.allclose(P[np.ix_(model.pos, model.pos)], H, atol=1e-13 * k, rtol=0)
+
+
 @pytest.mark.parametrize("name", ["square-I", "square-slots-90-45", "hexagon-I"])
 def test_flat_ring_without_curvature_is_stress_free(build, name):
     """With no natural curvature and equal slots, the assembled flat ring is the rest shape:

@@ -113,3 +113,22 @@ def scatter_position_blocks_general(blocks, nodes, perm, kl, ku, ab):
             for b in range(12):
                 cb = perm[4 * nodes[m, b // 3] + b % 3]
                 ab[off + ra - cb, cb] += blocks[m, a, b]
+
+
+@njit(cache=True)
+def add_gauge_springs(ab, bw, pos, t0):
+    """Add to the upper banded ``ab`` (rows ``pos``) the gauge springs of
+    :func:`der.model.assembly.pin_gauge`, of stiffness ``k = max |diag|``: ``k`` on the four
+    dofs 0-3 (node 0 and edge 0's twist) and ``k (I - t0 t0^T)`` on node 1's position."""
+    n = ab.shape[1]
+    k = 0.0
+    for j in range(n):
+        k = max(k, abs(ab[bw, j]))
+    for a in range(4):
+        ab[bw, pos[a]] += k
+    for a in range(3):
+        for b in range(3):
+            i = pos[4 + a]
+            j = pos[4 + b]
+            if i <= j:
+                ab[bw + i - j, j] += k * ((1.0 if a == b else 0.0) - t0[a] * t0[b])

@@ -263,3 +263,21 @@ def rest_state(lbar, vlen, k1, k2, joints, joint_rot, Kmat, h=1e-6):
     if len(joints):
         S[joints] = joint_stiffnesses(Kmat, lbar[(joints - 1) % N], lbar[joints], R[joints], h)
     return np.column_stack([k1r, k2r]), m, S
+
+
+# ---------------------------------------------------------------- rigid modes (kernels.rod)
+def rigid_basis(x, t):
+    """Numpy twin of :func:`der.kernels.rod.rigid_basis`: the translations and the rotations
+    ``dx = w x (x - c)``, ``dtheta_j = w . t_j`` about the centroid, orthonormal by the
+    Cholesky factor of their Gram matrix."""
+    n = x.shape[0]
+    B = np.zeros((n, 4, 6))
+    for a in range(3):
+        B[:, a, a] = 1.0
+    rx, ry, rz = (x - x.mean(0)).T
+    B[:, 1, 3], B[:, 2, 3] = -rz, ry  # e_x x (x - c)
+    B[:, 0, 4], B[:, 2, 4] = rz, -rx  # e_y x (x - c)
+    B[:, 0, 5], B[:, 1, 5] = -ry, rx  # e_z x (x - c)
+    B[:, 3, 3:] = t
+    B = B.reshape(4 * n, 6)
+    return B @ np.linalg.inv(np.linalg.cholesky(B.T @ B).T)

@@ -490,3 +490,77 @@ def retract_state(x, dx, dth, theta, u, t, mref):
         d = a - g + np.pi
         th[j] = g + (d - 2.0 * np.pi * np.floor(d / (2.0 * np.pi))) - np.pi
     return xn, th, un, tn, mn
+
+
+# ---------------------------------------------------------------- rigid modes
+
+
+@njit(cache=True)
+def rigid_basis(x, t):
+    """Orthonormal basis Q (4N, 6) of the infinitesimal rigid motions at node positions ``x``
+    (N, 3) and edge tangents ``t`` (N, 3): the translations, then the rotations about the
+    centroid's axes (``dx = e_a x (x - c)``, ``dtheta_j = e_a . t_j``), made orthonormal by the
+    Cholesky factor of their 6 x 6 Gram matrix (numpy twin: ``reference.rigid_basis``)."""
+    n = x.shape[0]
+    c0 = 0.0
+    c1 = 0.0
+    c2 = 0.0
+    for p in range(n):
+        c0 += x[p, 0]
+        c1 += x[p, 1]
+        c2 += x[p, 2]
+    c0 /= n
+    c1 /= n
+    c2 /= n
+    B = np.zeros((4 * n, 6))
+    for p in range(n):
+        rx = x[p, 0] - c0
+        ry = x[p, 1] - c1
+        rz = x[p, 2] - c2
+        r = 4 * p
+        B[r, 0] = 1.0
+        B[r + 1, 1] = 1.0
+        B[r + 2, 2] = 1.0
+        B[r + 1, 3] = -rz
+        B[r + 2, 3] = ry
+        B[r, 4] = rz
+        B[r + 2, 4] = -rx
+        B[r, 5] = -ry
+        B[r + 1, 5] = rx
+        B[r + 3, 3] = t[p, 0]
+        B[r + 3, 4] = t[p, 1]
+        B[r + 3, 5] = t[p, 2]
+    G = np.zeros((6, 6))
+    for r in range(4 * n):
+        for a in range(6):
+            ba = B[r, a]
+            if ba != 0.0:
+                for b in range(6):
+                    G[a, b] += ba * B[r, b]
+    # G = U^T U (U upper), then Q = B U^-1
+    U = np.zeros((6, 6))
+    for j in range(6):
+        for i in range(j + 1):
+            s = G[i, j]
+            for k in range(i):
+                s -= U[k, i] * U[k, j]
+            if i == j:
+                U[j, j] = np.sqrt(s)
+            else:
+                U[i, j] = s / U[i, i]
+    V = np.zeros((6, 6))  # U^-1, upper
+    for j in range(6):
+        V[j, j] = 1.0 / U[j, j]
+        for i in range(j - 1, -1, -1):
+            s = 0.0
+            for k in range(i + 1, j + 1):
+                s += U[i, k] * V[k, j]
+            V[i, j] = -s / U[i, i]
+    Q = np.zeros((4 * n, 6))
+    for r in range(4 * n):
+        for j in range(6):
+            s = 0.0
+            for k in range(j + 1):
+                s += B[r, k] * V[k, j]
+            Q[r, j] = s
+    return Q

@@ -169,16 +169,9 @@ def pin_gauge(layout, t0, ab):
     equilibrium the Hessian is singular along them, and away from one its rotational part is
     indefinite by about the gradient times the ring's size: either would make Cholesky fail or
     need a shift that damps every Newton step."""
-    k = float(np.abs(ab[-1]).max())
-    bw, pos = layout.bw, layout.pos
-    for a in range(4):
-        ab[bw, pos[a]] += k
-    P = k * (np.eye(3) - np.outer(t0, t0))
-    for a in range(3):
-        for b in range(3):
-            i, j = pos[4 + a], pos[4 + b]
-            if i <= j:
-                ab[bw + i - j, j] += P[a, b]
+    from der.kernels.banded import add_gauge_springs
+
+    add_gauge_springs(ab, layout.bw, layout.pos, np.asarray(t0, dtype=float))
 
 
 def add_penalty_rows(layout, ab, rows, sigma):

@@ -145,20 +145,11 @@ class RigidModes:
 
     @classmethod
     def at(cls, s):
-        n = s.n
-        B = np.zeros((n, 4, 6))
-        for a in range(3):
-            B[:, a, a] = 1.0
-        x, y, z = (s.x - s.x.mean(0)).T
-        B[:, 1, 3], B[:, 2, 3] = -z, y  # e_x x (x - c)
-        B[:, 0, 4], B[:, 2, 4] = z, -x  # e_y x (x - c)
-        B[:, 0, 5], B[:, 1, 5] = -y, x  # e_z x (x - c)
-        B[:, 3, 3:] = s.t
-        B = B.reshape(4 * n, 6)
         # orthonormal by the Cholesky factor of the 6 x 6 Gram matrix (a tenth of a QR's cost;
         # the columns are far from dependent: translations are orthogonal to the centred
-        # rotations, and these to each other up to the ring's inertia)
-        return cls(B @ np.linalg.inv(np.linalg.cholesky(B.T @ B).T))
+        # rotations, and these to each other up to the ring's inertia), in one kernel
+        # (:func:`der.kernels.rod.rigid_basis`; numpy twin ``reference.rigid_basis``)
+        return cls(K.rigid_basis(s.x, s.t))
 
     def project(self, v):
         """``v`` with its rigid-motion part removed: ``v - Q (Q^T v)``."""
