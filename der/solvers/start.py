@@ -45,19 +45,26 @@ def perturbed_state(ring, seed=0, amplitude=1e-3) -> RodState:
                                                lengths=ring.lbar))
 
 
-def _node_tangents(state, joints):
+def _node_tangents(state, joints, junctions=()):
     """Left and right unit tangents (N, 3) at each node: the bisector of the two edges at a
     smooth vertex; at a rigid joint (where the curve has a kink) each side's end tangent, the
     bisector at the edge's far node reflected in the edge (exact on a circular arc: the edge's
     own direction, the chord, is off by half its turning angle: on square-I at 12 nodes per
-    edge that put an error of 0.1 into the prolonged joints' integrated curvature)."""
+    edge that put an error of 0.1 into the prolonged joints' integrated curvature). At a
+    ``junction`` (a smooth vertex where the curvature jumps: a rounded corner's arc meeting a
+    straight part) both tangents are the mean of those two end tangents: the bisector splits
+    the vertex's turn evenly between a corner edge and a straight one, whereas nearly all of it
+    belongs to the corner's side (on the rounded square at 12/2 nodes the bisector was off by
+    11 degrees there, and the prolonged state's energy was 609 against 5.3 at equilibrium)."""
     _, _, t, _ = state.directors()
     tl, tr = np.roll(t, 1, axis=0), t.copy()
     b = tl + tr
     b /= np.linalg.norm(b, axis=1)[:, None]
-    smooth = np.ones(len(t), bool)
-    smooth[joints] = False
     n = len(t)
+    smooth = np.ones(n, bool)
+    smooth[joints] = False
+    not_joint = smooth.copy()
+    smooth[junctions] = False
     j = np.flatnonzero(~smooth)
     after, before = (j + 1) % n, (j - 1) % n  # far nodes of edge j and of edge j - 1
     for side, far, edge in ((tr, after, j), (tl, before, before)):
@@ -66,7 +73,22 @@ def _node_tangents(state, joints):
         side[j[ok]] = 2 * np.einsum("ij,ij->i", bf, te)[:, None] * te - bf
     tl[smooth] = b[smooth]
     tr[smooth] = b[smooth]
+    jn = np.asarray(junctions, dtype=int)
+    jn = jn[not_joint[jn]] if len(jn) else jn
+    if len(jn):
+        m = tl[jn] + tr[jn]
+        m /= np.linalg.norm(m, axis=1)[:, None]
+        tl[jn] = m
+        tr[jn] = m
     return tl, tr
+
+
+def junctions(ring):
+    """The smooth vertices where the ring's edge label changes (a rounded corner's arc meeting
+    a side's straight part; none with rigid joints, whose label changes only at the joints)."""
+    lab = ring.edge_label
+    v = np.flatnonzero(lab != np.roll(lab, 1))
+    return np.setdiff1d(v, ring.joints)
 
 
 def _with_rest_lengths(x, lbar):
@@ -87,7 +109,8 @@ def _with_rest_lengths(x, lbar):
 def prolong(coarse_ring, coarse_state, ring) -> RodState:
     """A state of ``ring`` interpolated from ``coarse_state`` of ``coarse_ring``, the same ring
     on a coarser mesh: node positions by cubic Hermite interpolation in rest arclength on each
-    coarse edge (tangents one-sided at rigid joints), material director d1 interpolated
+    coarse edge (tangents one-sided at rigid joints, and at rounded corners' ends the mean of
+    the one-sided ones: :func:`_node_tangents`), material director d1 interpolated
     linearly between coarse edge midpoints (never across a joint), reference twists taken on
     the branch nearest the rest twist."""
     sc = np.concatenate([[0.0], np.cumsum(coarse_ring.lbar)])  # coarse node arclength, closed
@@ -95,7 +118,7 @@ def prolong(coarse_ring, coarse_state, ring) -> RodState:
     sf *= sc[-1] / (sf[-1] + ring.lbar[-1])
     xc = coarse_state.x
     nc = len(xc)
-    tl, tr = _node_tangents(coarse_state, coarse_ring.joints)
+    tl, tr = _node_tangents(coarse_state, coarse_ring.joints, junctions(coarse_ring))
     j = np.clip(np.searchsorted(sc, sf, side="right") - 1, 0, nc - 1)
     h = coarse_ring.lbar[j]
     u = ((sf - sc[j]) / h)[:, None]
