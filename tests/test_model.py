@@ -107,6 +107,18 @@ def test_banded_equals_csr(build, key):
 
 
 @pytest.mark.parametrize("key", list(SCENES))
+def test_banded_quadratic_form_equals_the_product(build, key):
+    """BandLayout.quad (the kernel der.kernels.banded.quad) is p . H p of the CSR Hessian."""
+    _, ring, model = build(*SCENES[key])
+    s = perturbed(ring)
+    _, _, hv, hs = model.local_hessians(s)
+    H = model.csr(hv, hs)
+    p = np.random.default_rng(1).standard_normal(4 * ring.n_nodes)
+    ref = p @ (H @ p)
+    assert model.layout.quad(model.banded(hv, hs), p) == pytest.approx(ref, rel=1e-12,
+                                                                        abs=1e-12 * abs(H).sum())
+
+@pytest.mark.parametrize("key", list(SCENES))
 def test_pin_gauge_adds_the_gauge_springs(build, key):
     """pin_gauge (its kernel) adds k = max |H_ii| on node 0's and edge 0's dofs and
     k (I - t0 t0^T) on node 1's position, in the dense matrix of the natural dof order."""

@@ -258,3 +258,26 @@ def test_prolongation_keeps_rest_lengths_and_the_shape(build):
     assert r.converged and r.iterations <= 8, (r.iterations, r.message)
     assert np.abs(s.x - r.state.x).max() < 0.01
     assert model.energy(s) < 2 * r.energy
+
+
+def test_shift_search_from_a_hint_finds_the_same_shift(build):
+    """newton.factor with a hint (where the search starts) returns the same shift, index and
+    factor as the search from tau_rel, on the indefinite Hessian of the flat ring and of a
+    state off the 3D equilibrium, for hints below, at and above the answer."""
+    from der.solvers.newton import factor
+
+    _, ring, model = build("square-I", "mesh.nodes_per_edge=12")
+    model = model.with_ea_scale(1e-4)  # the first stage of the stretch homotopy
+    s0 = flat_state(ring).moved(perturbation(ring.n_nodes))
+    s1 = relax(model, s0, tol=1e-4).state.moved(0.2 * perturbation(ring.n_nodes, seed=4))
+    W = model.layout.to_band(np.column_stack([np.repeat(model.vlen[:, None], 3, 1),
+                                              1e-2 * model.lbar]).ravel())
+    for s in (s0, s1):
+        _, _, hv, hs = model.local_hessians(s)
+        ab = model.banded(hv, hs)
+        for tau_rel in (0.0, 1e-6):
+            c, tau, k = factor(ab, tau_rel, shift_floor=1e-12, metric=W)
+            assert k > 3  # the search galloped
+            for hint in (1e-9, 1e-5, tau / 1e3, tau / 10, tau, 10 * tau, 1e6 * tau):
+                c2, tau2, k2 = factor(ab, tau_rel, shift_floor=1e-12, metric=W, hint=hint)
+                assert (tau2, k2) == (tau, k) and np.array_equal(c2, c)

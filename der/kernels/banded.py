@@ -21,6 +21,20 @@ def matvec(ab, x):
 
 
 @njit(cache=True)
+def quad(ab, x):
+    """``x . A x`` (the upper triangle read once, without forming ``A x``)."""
+    w, n = ab.shape
+    bw = w - 1
+    q = 0.0
+    for j in range(n):
+        s = 0.0
+        for i in range(max(0, j - bw), j):
+            s += ab[bw + i - j, j] * x[i]
+        q += x[j] * (ab[bw, j] * x[j] + 2.0 * s)
+    return q
+
+
+@njit(cache=True)
 def scatter_banded(hv, hs, vdofs, edofs, pos, bw, ab):
     """Add the local Hessians into LAPACK upper banded storage ``ab`` (bw + 1, 4N) of the matrix
     permuted by ``pos`` (pos[k] = row of dof k), i.e. ab[bw + pos[r] - pos[c], pos[c]] for

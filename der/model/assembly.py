@@ -53,10 +53,9 @@ class BandLayout:
 
     def quad(self, ab, p):
         """``p . H p`` for the banded matrix ``ab`` in this layout and ``p`` in dof order."""
-        from der.kernels.banded import matvec
+        from der.kernels.banded import quad
 
-        pb = self.to_band(p)
-        return float(pb @ matvec(ab, pb))
+        return float(quad(ab, self.to_band(p)))
 
     @classmethod
     def with_pairs(cls, stencils, nodes):

@@ -66,42 +66,69 @@ def cholesky(m):
     return c if info == 0 else None
 
 
-def factor(ab, tau_rel=0.0, shift_floor=0.0, max_tries=60, metric=None):
+def factor(ab, tau_rel=0.0, shift_floor=0.0, max_tries=60, metric=None, hint=None):
     """Cholesky of ``ab + tau W + shift_floor D`` (banded; ``D = diag |H|``; ``W`` the diagonal
-    ``metric`` in banded order, default ``D``), raising ``tau`` from ``tau_rel`` tenfold until
-    the factorisation succeeds. Returns (factor, tau, failures)."""
+    ``metric`` in banded order, default ``D``), with ``tau`` the first of ``tau_rel``, then
+    tenfold, that succeeds. Returns (factor, tau, k): ``tau`` the ``k``-th of the sequence
+    (the failures, had every smaller one been tried). ``hint``: a shift that is likely close
+    (the last one found); the search starts there, the answer is the same."""
     d = np.abs(ab[-1])
     d = np.maximum(d, 1e-12 * d.max())
     w = d if metric is None else metric
+    floor = shift_floor * d if shift_floor else None
     taus = [tau_rel]
-    for _ in range(max_tries - 1):
-        taus.append(1e-8 if taus[-1] == 0.0 else taus[-1] * 10.0)
+
+    def tau(k):
+        while len(taus) <= k:  # the sequence as far as needed: tau_rel, then tenfold
+            taus.append(1e-8 if taus[-1] == 0.0 else taus[-1] * 10.0)
+        return taus[k]
 
     def attempt(k):
         m = np.array(ab, order="F")
-        m[-1] += taus[k] * w + shift_floor * d
+        m[-1] += tau(k) * w if floor is None else tau(k) * w + floor
         return cholesky(m)
 
-    # the first shift of the sequence that succeeds: the first three in turn (the common
-    # case), then, as positive definiteness only grows with tau, gallop (k = 4, 8, 16, ...)
-    # and bisect: the same tau as trying them all in turn, in about 2 log2(k) factorisations
-    # instead of k + 1 (13 failures on the first step from a prolonged start)
-    for k in range(min(3, max_tries)):
-        c = attempt(k)
-        if c is not None:
-            return c, taus[k], k
-    if max_tries <= 3:
-        raise LinAlgError("no positive definite shift found")
-    lo, hi, step = 2, None, 2  # lo: a shift that fails; hi: one that succeeds
-    while hi is None:
+    # the first shift of the sequence that succeeds. As positive definiteness only grows with
+    # tau: from the hint, or after the first three in turn (the common case), gallop (steps
+    # 2, 4, 8, ...) and bisect, the same tau as trying them all in turn, in about 2 log2(k)
+    # factorisations instead of k + 1 (13 failures on the first step from a prolonged start)
+    kh = 0
+    if hint is not None and hint > tau_rel:
+        while kh < max_tries - 1 and tau(kh) < hint:
+            kh += 1
+    if kh > 2:
+        c = attempt(kh)
+        if c is not None:  # gallop down to a failure (or to k = 0), then bisect
+            lo, hi, step = -1, kh, 1
+            while hi - step > lo:
+                ck = attempt(hi - step)
+                if ck is None:
+                    lo = hi - step
+                    break
+                hi, c, step = hi - step, ck, 2 * step
+            return _bisect(attempt, lo, hi, c, taus)
+        lo, step = kh, 1
+    else:
+        for k in range(min(3, max_tries)):
+            c = attempt(k)
+            if c is not None:
+                return c, taus[k], k
+        if max_tries <= 3:
+            raise LinAlgError("no positive definite shift found")
+        lo, step = 2, 2  # lo: a shift that fails
+    while True:
         k = min(lo + step, max_tries - 1)
         ck = attempt(k)
         if ck is not None:
-            hi, c = k, ck
-        elif k == max_tries - 1:
+            return _bisect(attempt, lo, k, ck, taus)
+        if k == max_tries - 1:
             raise LinAlgError("no positive definite shift found")
-        else:
-            lo, step = k, 2 * step
+        lo, step = k, 2 * step
+
+
+def _bisect(attempt, lo, hi, c, taus):
+    """The first success between a failing ``lo`` (-1: none known) and a succeeding ``hi`` (its
+    factor ``c``): (factor, tau, index)."""
     while hi - lo > 1:
         mid = (lo + hi) // 2
         cm = attempt(mid)
@@ -203,6 +230,7 @@ class _Walk:
     tol: float
     lam: float = 0.0     # the Levenberg-Marquardt shift
     lam_pd: float = 0.0  # a shift the Hessian was last seen to need to be positive definite
+    lam_found: float = 0.0  # the last shift the search found (where the next one starts)
     it: int = 0
     escapes: int = 0
     last_step: float = np.inf  # max |dq| of the last accepted step (x / L and theta)
@@ -231,8 +259,8 @@ def _newton(model, s, tol, max_iter, escape_saddles, deadline, chord_steps=4) ->
                            "(a contact gap is not positive)", 0, E, np.inf, tol_used=tol)
     w = _Walk(s, E, g, tol)
     # a mass-like metric: node weight its Voronoi length, edge its length (natural dof order)
-    Wn = np.column_stack([np.repeat(model.vlen[:, None], 3, 1),
-                          THETA_WEIGHT * model.lbar]).ravel()
+    Wn = _Metric(np.column_stack([np.repeat(model.vlen[:, None], 3, 1),
+                                  THETA_WEIGHT * model.lbar]).ravel())
     while w.it < max_iter:
         if not np.isfinite(w.E) or not np.all(np.isfinite(w.g)):
             return w.result(False, "diverged", "energy or gradient not finite", np.inf)
@@ -317,8 +345,10 @@ def _damped_step(model, w, ab, lay, W, pinned, modes, gn, chord_steps):
     for _ in range(40):
         c = cholesky(pinned) if w.lam == 0.0 else None  # a pure Newton step in the gauge
         if c is None:
-            c, w.lam, fails = factor(ab, max(w.lam, w.lam_pd), shift_floor=1e-12, metric=W)
+            c, w.lam, fails = factor(ab, max(w.lam, w.lam_pd), shift_floor=1e-12, metric=W,
+                                     hint=w.lam_found)
             w.lam_pd = w.lam / 2 if fails else 0.0  # the shift needed is in (lam / 10, lam]
+            w.lam_found = w.lam
         p = -_solve(lay, c, g)
         if w.lam > 0:  # the shift leaves the rigid part of the step arbitrary: remove it
             p = modes.project(p)
@@ -366,7 +396,21 @@ def _assembled(model, s, Wn):
     ab, lay = model.hessian(s, hv, hs)
     pinned = np.array(ab, order="F")
     pin_gauge(lay, s.t[0], pinned)
-    return ab, lay, lay.to_band(Wn), pinned
+    return ab, lay, Wn.band(lay), pinned
+
+
+class _Metric:
+    """The diagonal metric of :func:`_newton` (natural dof order) and its banded order in the
+    last layout asked for (the same layout every iteration without contact)."""
+
+    def __init__(self, natural):
+        self.natural = natural
+        self._lay = self._band = None
+
+    def band(self, lay):
+        if lay is not self._lay:
+            self._lay, self._band = lay, lay.to_band(self.natural)
+        return self._band
 
 
 CONTACT_STEP_SHARE = 0.9  # a step reaching a contact is cut to this share of the way there
