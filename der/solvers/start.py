@@ -30,10 +30,13 @@ def perturbation(n_nodes, seed=0, amplitude=1e-3, modes=4, lengths=None) -> np.n
     else:
         ph = 2 * np.pi * np.concatenate([[0.0], np.cumsum(lengths)[:-1]]) / np.sum(lengths)
     dx = np.zeros((n_nodes, 3))
-    for axis, weight in ((2, 1.0), (0, 0.1), (1, 0.1)):
+    kph = np.arange(1, modes + 1)[:, None] * ph[None, :]
+    cos, sin = np.cos(kph), np.sin(kph)
+    ab = rng.standard_normal((3, modes, 2))  # the draws in the order of the loops below
+    for i, (axis, weight) in enumerate(((2, 1.0), (0, 0.1), (1, 0.1))):
         for k in range(1, modes + 1):
-            a, b = rng.standard_normal(2)
-            dx[:, axis] += weight * (a * np.cos(k * ph) + b * np.sin(k * ph)) / k
+            a, b = ab[i, k - 1]
+            dx[:, axis] += weight * (a * cos[k - 1] + b * sin[k - 1]) / k
     dx *= amplitude / np.abs(dx).max()
     dq = np.zeros((n_nodes, 4))
     dq[:, :3] = dx
@@ -87,8 +90,9 @@ def junctions(ring):
     """The smooth vertices where the ring's edge label changes (a rounded corner's arc meeting
     a side's straight part; none with rigid joints, whose label changes only at the joints)."""
     lab = ring.edge_label
-    v = np.flatnonzero(lab != np.roll(lab, 1))
-    return np.setdiff1d(v, ring.joints)
+    change = lab != np.roll(lab, 1)
+    change[ring.joints] = False
+    return np.flatnonzero(change)
 
 
 def _with_rest_lengths(x, lbar):
