@@ -564,8 +564,9 @@ def test_without_contact_table_relaxation_and_path_are_bit_for_bit_todays():
     have changed since: the rigid modes' basis from a Gram matrix (energy 5.311450448284692 ->
     ...6945), the retraction that turns each edge's frame with it (18 -> 16 iterations, the
     energy within the tolerance: ...6563; the path's last energy to 1e-16), the start's
-    perturbation phased by arclength (equal edges: the same to round-off; ...6562) and the
-    bordered solver's gauge rows before node 0 in its band (the path's LU round-off)."""
+    perturbation phased by arclength (equal edges: the same to round-off; ...6562), the
+    bordered solver's gauge rows before node 0 in its band (the path's LU round-off) and the
+    rigid modes' basis by a kernel (its round-off: ...6563, the same 16 iterations)."""
     from der.solvers.multilevel import build, relax_scene
     from der.solvers.paths import trace_parameter_path
 
@@ -574,7 +575,7 @@ def test_without_contact_table_relaxation_and_path_are_bit_for_bit_todays():
     ring, model, r = relax_scene(sc)
     assert model.contact is None
     assert (repr(r.energy), r.iterations, _sha(r.state.q)) == (
-        "5.311450448286562", 16, "6acba66d4cf32b70")
+        "5.311450448286563", 16, "034b9d87b0298313")
     sc = _scene("square-I", "mesh.nodes_per_edge=20")
     ring, model = build(sc)
     pts = trace_parameter_path(sc, ring, model, "curvature.out_of_plane", 0.0, 0.3, ds=0.05,
