@@ -117,7 +117,8 @@ _KERNELS_LOADED = False
 
 def _load_kernels(ring, model):
     """Once a process: call the compiled kernels a relaxation uses (frames, energy, gradient
-    and Hessian, the band's scatter and product, the retraction) on the flat ring, and find the
+    and Hessian, the band's scatter, quadratic form and gauge springs, the rigid modes, the
+    retraction) on the flat ring, and find the
     BLAS libraries to hold to one thread, so that numba's loading of the kernels from its cache
     (5-15 ms each in a fresh process) and the library search (~45 ms, imports included) are not
     counted in ``result.wall_time_s``, which then times the solve. The same arrays' types as
@@ -126,6 +127,7 @@ def _load_kernels(ring, model):
     if _KERNELS_LOADED:
         return
     from der.linalg import single_thread
+    from der.model.assembly import pin_gauge
     from der.solvers.start import flat_state
 
     single_thread()
@@ -138,6 +140,8 @@ def _load_kernels(ring, model):
     _, _, hv, hs = model.local_hessians(s)
     ab, lay = model.hessian(s, hv, hs)
     lay.quad(ab, np.zeros(4 * s.n))
+    pin_gauge(lay, s.t[0], ab)
+    model.rigid(s)
     s.retracted(np.zeros(4 * s.n)).directors()
     _KERNELS_LOADED = True
 
