@@ -281,3 +281,25 @@ def test_shift_search_from_a_hint_finds_the_same_shift(build):
             for hint in (1e-9, 1e-5, tau / 1e3, tau / 10, tau, 10 * tau, 1e6 * tau):
                 c2, tau2, k2 = factor(ab, tau_rel, shift_floor=1e-12, metric=W, hint=hint)
                 assert (tau2, k2) == (tau, k) and np.array_equal(c2, c)
+
+
+def test_at_the_round_off_floor_the_search_for_a_step_is_bounded(build, monkeypatch):
+    """Restarted from its own equilibrium with a tolerance far below the gradient's round-off
+    floor, Newton stops at the floor (a converged result that says so, no saddle escape)
+    after at most one iteration and a bounded number of factorisations: a pure Newton step
+    below STEP_TOL that the energy cannot confirm is followed by at most FLOOR_TRIES shifted
+    ones (the search used to raise the shift up to 40 times, to 1e38, then run the saddle
+    test's eigensolver: square-I at 400 nodes per edge)."""
+    from der.solvers import newton
+
+    for npe in (50, 100, 200):
+        sc, ring, model = build("square-I", f"mesh.nodes_per_edge={npe}")
+        r = relax_scene(sc, ring, model)[2]
+        calls = []
+        chol = newton.cholesky
+        monkeypatch.setattr(newton, "cholesky", lambda m: calls.append(1) or chol(m))
+        r2 = relax(model, r.state, tol=1e-14, homotopy=())
+        monkeypatch.setattr(newton, "cholesky", chol)
+        assert r2.converged and r2.escapes == 0 and "round-off floor" in r2.message
+        assert r2.iterations <= 1 and len(calls) <= 3 + newton.FLOOR_TRIES, (npe, len(calls))
+        assert np.abs(r2.state.x - r.state.x).max() < 1e-9

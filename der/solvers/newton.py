@@ -13,7 +13,9 @@ moment below ``tol G J / L`` on every edge. The gradient cannot be computed more
 about ``eps max_i H_ii`` (round-off in the stiff stretching forces of short edges; the floor
 ``8 eps max_i H_ii`` grows as 1 / h: 1.3e-4 at 1000 nodes per edge, 1e-3 at 2000). Below that
 floor the test accepts a gradient above ``tol`` only once a Newton step has moved no dof by more
-than ``STEP_TOL`` (1e-10), or after ``FLOOR_ITERATIONS`` iterations there: the round-off lies in
+than ``STEP_TOL`` (1e-10) (or the pure Newton step computed there is that small and no step
+the energy or gradient can confirm is found in ``FLOOR_TRIES`` more), or after
+``FLOOR_ITERATIONS`` iterations there: the round-off lies in
 the stiff stretching and moves the state by round-off only, so the state's accuracy does not
 degrade with the mesh (stopping where the floor is first crossed left the shape 1e-5 L off at
 2000 nodes per edge, against 4e-7 at 1000; now 1.2e-7 and 4.7e-7). The tolerance applied is the
@@ -284,7 +286,15 @@ def _newton(model, s, tol, max_iter, escape_saddles, deadline, chord_steps=4) ->
         if gn < floor:
             w.at_floor += 1
         w.it += 1
-        step = _damped_step(model, w, ab, lay, W, pinned, modes, gn, chord_steps)
+        step = _damped_step(model, w, ab, lay, W, pinned, modes, gn, chord_steps, floor)
+        if isinstance(step, float):  # at the floor, a Newton step below STEP_TOL: stationary
+            w.it -= 1
+            w.at_floor -= gn < floor
+            w.last_step = step
+            done = _stationary(model, w, gn, floor, pinned, escape_saddles, minimum=True)
+            if done is not None:
+                return done
+            continue
         if step is None:
             if gn < 10 * max(tol, floor):  # stationary to round-off: a minimum, or a saddle
                 used = 10 * max(tol, floor)
@@ -307,16 +317,17 @@ def _newton(model, s, tol, max_iter, escape_saddles, deadline, chord_steps=4) ->
     return w.result(False, "max_iter", f"{max_iter} iterations, gradient {gn:.2e}", gn)
 
 
-def _stationary(model, w, gn, floor, pinned, escape_saddles, loosened=None):
+def _stationary(model, w, gn, floor, pinned, escape_saddles, loosened=None, minimum=None):
     """At a point that meets the gradient test (or, ``loosened`` = (tolerance, message), one
     where no step lowers a gradient already at the round-off floor): the result if it is a
     minimum (or saddles are not escaped), else step off the saddle along its unstable mode
-    (None: iterate on)."""
-    try:  # a minimum? Cholesky with a shift that only lifts the rigid-body modes
-        factor(pinned, 0.0, max_tries=1)
-        minimum = True
-    except LinAlgError:
-        minimum = False
+    (None: iterate on). ``minimum``: True when the pinned Hessian was just factored."""
+    if minimum is None:
+        try:  # a minimum? Cholesky with a shift that only lifts the rigid-body modes
+            factor(pinned, 0.0, max_tries=1)
+            minimum = True
+        except LinAlgError:
+            minimum = False
     if loosened is None:
         used = w.tol if gn < w.tol else floor
         msg = _converged_msg(gn, w.tol, used, w.last_step, floor)
@@ -338,12 +349,21 @@ def _stationary(model, w, gn, floor, pinned, escape_saddles, loosened=None):
     return None
 
 
-def _damped_step(model, w, ab, lay, W, pinned, modes, gn, chord_steps):
+def _damped_step(model, w, ab, lay, W, pinned, modes, gn, chord_steps, floor=0.0):
     """The accepted Newton step from ``w``, raising the shift ``w.lam`` until one lowers the
-    energy by a fair share of the prediction: (state, E, g, rho), or None."""
+    energy by a fair share of the prediction: (state, E, g, rho), or None; or, with the
+    gradient below the round-off ``floor``, the size of a pure Newton step (positive definite
+    pinned Hessian) that moves no dof by more than STEP_TOL when neither it nor the
+    ``FLOOR_TRIES`` shifted steps after it are confirmed by the energy or the gradient: the
+    point is stationary to round-off (the floor test of :func:`_newton`, met by the Newton
+    step computed instead of one accepted; raising the shift further only shortens the step:
+    on square-I at 400 nodes per edge it went 40 times, to 1e38, for a gradient that stayed
+    at 4.6e-7, and then the saddle test's eigensolver ran)."""
     s, E, g = w.s, w.E, w.g
+    newton_size, tries_at_floor = None, 0
     for _ in range(40):
         c = cholesky(pinned) if w.lam == 0.0 else None  # a pure Newton step in the gauge
+        pure = c is not None
         if c is None:
             c, w.lam, fails = factor(ab, max(w.lam, w.lam_pd), shift_floor=1e-12, metric=W,
                                      hint=w.lam_found)
@@ -363,6 +383,12 @@ def _damped_step(model, w, ab, lay, W, pinned, modes, gn, chord_steps):
             # the step's energy change is below round-off: judge it by the gradient
             if np.abs(modes.project(g2)).max() < 0.5 * gn:
                 return s2, E2, g2, 1.0
+            if pure and gn < floor and np.abs(p).max() < STEP_TOL:
+                newton_size = float(np.abs(p).max())
+            if newton_size is not None:
+                tries_at_floor += 1
+                if tries_at_floor > FLOOR_TRIES:
+                    return newton_size
         w.lam = 1e-6 if w.lam == 0.0 else w.lam * 10.0
     return None
 
@@ -385,6 +411,7 @@ def _chords(model, s2, lay, c, modes, chord_steps):
 FLOOR_FACTOR = 8       # the gradient's round-off floor: FLOOR_FACTOR eps max_i H_ii
 STEP_TOL = 1e-10       # at the floor, stop once a Newton step moves no dof by more than this
 FLOOR_ITERATIONS = 8   # ... or after this many iterations at the floor
+FLOOR_TRIES = 4        # shifted steps tried after such a Newton step the energy cannot confirm
 
 
 def _assembled(model, s, Wn):
