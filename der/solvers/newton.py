@@ -374,11 +374,14 @@ def _damped_step(model, w, ab, lay, W, pinned, modes, gn, chord_steps, floor=0.0
             p = modes.project(p)
         p = _contact_capped(model, s, p)
         pred = g @ p + 0.5 * lay.quad(ab, p)
-        s2, E2, g2 = _chords(model, s.retracted(p), lay, c, modes, chord_steps)
+        noise = 100 * np.finfo(float).eps * max(abs(E), 1.0)
+        # a chord is taken only if it lowers the energy by 1e-12 |E|: never after a step whose
+        # predicted decrease is below the energy's round-off, so none is tried there
+        s2, E2, g2 = _chords(model, s.retracted(p), lay, c, modes,
+                             chord_steps if -pred >= noise else 0)
         rho = (E2 - E) / pred if pred < 0 else -1.0
         if np.isfinite(E2) and rho > 0.1:
             return s2, E2, g2, rho
-        noise = 100 * np.finfo(float).eps * max(abs(E), 1.0)
         if np.isfinite(E2) and -pred < noise and E2 - E < noise:
             # the step's energy change is below round-off: judge it by the gradient
             if np.abs(modes.project(g2)).max() < 0.5 * gn:
