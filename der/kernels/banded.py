@@ -44,6 +44,20 @@ def matmat(ab, xt):
 
 
 @njit(cache=True)
+def quad(ab, x):
+    """``x . A x`` (the upper triangle read once, without forming ``A x``)."""
+    w, n = ab.shape
+    bw = w - 1
+    q = 0.0
+    for j in range(n):
+        s = 0.0
+        for i in range(max(0, j - bw), j):
+            s += ab[bw + i - j, j] * x[i]
+        q += x[j] * (ab[bw, j] * x[j] + 2.0 * s)
+    return q
+
+
+@njit(cache=True)
 def scatter_banded(hv, hs, vdofs, edofs, pos, bw, ab):
     """Add the local Hessians into LAPACK upper banded storage ``ab`` (bw + 1, 4N) of the matrix
     permuted by ``pos`` (pos[k] = row of dof k), i.e. ab[bw + pos[r] - pos[c], pos[c]] for
@@ -136,3 +150,22 @@ def scatter_position_blocks_general(blocks, nodes, perm, kl, ku, ab):
             for b in range(12):
                 cb = perm[4 * nodes[m, b // 3] + b % 3]
                 ab[off + ra - cb, cb] += blocks[m, a, b]
+
+
+@njit(cache=True)
+def add_gauge_springs(ab, bw, pos, t0):
+    """Add to the upper banded ``ab`` (rows ``pos``) the gauge springs of
+    :func:`der.model.assembly.pin_gauge`, of stiffness ``k = max |diag|``: ``k`` on the four
+    dofs 0-3 (node 0 and edge 0's twist) and ``k (I - t0 t0^T)`` on node 1's position."""
+    n = ab.shape[1]
+    k = 0.0
+    for j in range(n):
+        k = max(k, abs(ab[bw, j]))
+    for a in range(4):
+        ab[bw, pos[a]] += k
+    for a in range(3):
+        for b in range(3):
+            i = pos[4 + a]
+            j = pos[4 + b]
+            if i <= j:
+                ab[bw + i - j, j] += k * ((1.0 if a == b else 0.0) - t0[a] * t0[b])

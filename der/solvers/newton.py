@@ -13,7 +13,9 @@ moment below ``tol G J / L`` on every edge. The gradient cannot be computed more
 about ``eps max_i H_ii`` (round-off in the stiff stretching forces of short edges; the floor
 ``8 eps max_i H_ii`` grows as 1 / h: 1.3e-4 at 1000 nodes per edge, 1e-3 at 2000). Below that
 floor the test accepts a gradient above ``tol`` only once a Newton step has moved no dof by more
-than ``STEP_TOL`` (1e-10), or after ``FLOOR_ITERATIONS`` iterations there: the round-off lies in
+than ``STEP_TOL`` (1e-10) (or the pure Newton step computed there is that small and no step
+the energy or gradient can confirm is found in ``FLOOR_TRIES`` more), or after
+``FLOOR_ITERATIONS`` iterations there: the round-off lies in
 the stiff stretching and moves the state by round-off only, so the state's accuracy does not
 degrade with the mesh (stopping where the floor is first crossed left the shape 1e-5 L off at
 2000 nodes per edge, against 4e-7 at 1000; now 1.2e-7 and 4.7e-7). The tolerance applied is the
@@ -66,42 +68,69 @@ def cholesky(m):
     return c if info == 0 else None
 
 
-def factor(ab, tau_rel=0.0, shift_floor=0.0, max_tries=60, metric=None):
+def factor(ab, tau_rel=0.0, shift_floor=0.0, max_tries=60, metric=None, hint=None):
     """Cholesky of ``ab + tau W + shift_floor D`` (banded; ``D = diag |H|``; ``W`` the diagonal
-    ``metric`` in banded order, default ``D``), raising ``tau`` from ``tau_rel`` tenfold until
-    the factorisation succeeds. Returns (factor, tau, failures)."""
+    ``metric`` in banded order, default ``D``), with ``tau`` the first of ``tau_rel``, then
+    tenfold, that succeeds. Returns (factor, tau, k): ``tau`` the ``k``-th of the sequence
+    (the failures, had every smaller one been tried). ``hint``: a shift that is likely close
+    (the last one found); the search starts there, the answer is the same."""
     d = np.abs(ab[-1])
     d = np.maximum(d, 1e-12 * d.max())
     w = d if metric is None else metric
+    floor = shift_floor * d if shift_floor else None
     taus = [tau_rel]
-    for _ in range(max_tries - 1):
-        taus.append(1e-8 if taus[-1] == 0.0 else taus[-1] * 10.0)
+
+    def tau(k):
+        while len(taus) <= k:  # the sequence as far as needed: tau_rel, then tenfold
+            taus.append(1e-8 if taus[-1] == 0.0 else taus[-1] * 10.0)
+        return taus[k]
 
     def attempt(k):
         m = np.array(ab, order="F")
-        m[-1] += taus[k] * w + shift_floor * d
+        m[-1] += tau(k) * w if floor is None else tau(k) * w + floor
         return cholesky(m)
 
-    # the first shift of the sequence that succeeds: the first three in turn (the common
-    # case), then, as positive definiteness only grows with tau, gallop (k = 4, 8, 16, ...)
-    # and bisect: the same tau as trying them all in turn, in about 2 log2(k) factorisations
-    # instead of k + 1 (13 failures on the first step from a prolonged start)
-    for k in range(min(3, max_tries)):
-        c = attempt(k)
-        if c is not None:
-            return c, taus[k], k
-    if max_tries <= 3:
-        raise LinAlgError("no positive definite shift found")
-    lo, hi, step = 2, None, 2  # lo: a shift that fails; hi: one that succeeds
-    while hi is None:
+    # the first shift of the sequence that succeeds. As positive definiteness only grows with
+    # tau: from the hint, or after the first three in turn (the common case), gallop (steps
+    # 2, 4, 8, ...) and bisect, the same tau as trying them all in turn, in about 2 log2(k)
+    # factorisations instead of k + 1 (13 failures on the first step from a prolonged start)
+    kh = 0
+    if hint is not None and hint > tau_rel:
+        while kh < max_tries - 1 and tau(kh) < hint:
+            kh += 1
+    if kh > 2:
+        c = attempt(kh)
+        if c is not None:  # gallop down to a failure (or to k = 0), then bisect
+            lo, hi, step = -1, kh, 1
+            while hi - step > lo:
+                ck = attempt(hi - step)
+                if ck is None:
+                    lo = hi - step
+                    break
+                hi, c, step = hi - step, ck, 2 * step
+            return _bisect(attempt, lo, hi, c, taus)
+        lo, step = kh, 1
+    else:
+        for k in range(min(3, max_tries)):
+            c = attempt(k)
+            if c is not None:
+                return c, taus[k], k
+        if max_tries <= 3:
+            raise LinAlgError("no positive definite shift found")
+        lo, step = 2, 2  # lo: a shift that fails
+    while True:
         k = min(lo + step, max_tries - 1)
         ck = attempt(k)
         if ck is not None:
-            hi, c = k, ck
-        elif k == max_tries - 1:
+            return _bisect(attempt, lo, k, ck, taus)
+        if k == max_tries - 1:
             raise LinAlgError("no positive definite shift found")
-        else:
-            lo, step = k, 2 * step
+        lo, step = k, 2 * step
+
+
+def _bisect(attempt, lo, hi, c, taus):
+    """The first success between a failing ``lo`` (-1: none known) and a succeeding ``hi`` (its
+    factor ``c``): (factor, tau, index)."""
     while hi - lo > 1:
         mid = (lo + hi) // 2
         cm = attempt(mid)
@@ -203,6 +232,7 @@ class _Walk:
     tol: float
     lam: float = 0.0     # the Levenberg-Marquardt shift
     lam_pd: float = 0.0  # a shift the Hessian was last seen to need to be positive definite
+    lam_found: float = 0.0  # the last shift the search found (where the next one starts)
     it: int = 0
     escapes: int = 0
     last_step: float = np.inf  # max |dq| of the last accepted step (x / L and theta)
@@ -231,8 +261,8 @@ def _newton(model, s, tol, max_iter, escape_saddles, deadline, chord_steps=4) ->
                            "(a contact gap is not positive)", 0, E, np.inf, tol_used=tol)
     w = _Walk(s, E, g, tol)
     # a mass-like metric: node weight its Voronoi length, edge its length (natural dof order)
-    Wn = np.column_stack([np.repeat(model.vlen[:, None], 3, 1),
-                          THETA_WEIGHT * model.lbar]).ravel()
+    Wn = _Metric(np.column_stack([np.repeat(model.vlen[:, None], 3, 1),
+                                  THETA_WEIGHT * model.lbar]).ravel())
     while w.it < max_iter:
         if not np.isfinite(w.E) or not np.all(np.isfinite(w.g)):
             return w.result(False, "diverged", "energy or gradient not finite", np.inf)
@@ -256,7 +286,15 @@ def _newton(model, s, tol, max_iter, escape_saddles, deadline, chord_steps=4) ->
         if gn < floor:
             w.at_floor += 1
         w.it += 1
-        step = _damped_step(model, w, ab, lay, W, pinned, modes, gn, chord_steps)
+        step = _damped_step(model, w, ab, lay, W, pinned, modes, gn, chord_steps, floor)
+        if isinstance(step, float):  # at the floor, a Newton step below STEP_TOL: stationary
+            w.it -= 1
+            w.at_floor -= gn < floor
+            w.last_step = step
+            done = _stationary(model, w, gn, floor, pinned, escape_saddles, minimum=True)
+            if done is not None:
+                return done
+            continue
         if step is None:
             if gn < 10 * max(tol, floor):  # stationary to round-off: a minimum, or a saddle
                 used = 10 * max(tol, floor)
@@ -279,16 +317,17 @@ def _newton(model, s, tol, max_iter, escape_saddles, deadline, chord_steps=4) ->
     return w.result(False, "max_iter", f"{max_iter} iterations, gradient {gn:.2e}", gn)
 
 
-def _stationary(model, w, gn, floor, pinned, escape_saddles, loosened=None):
+def _stationary(model, w, gn, floor, pinned, escape_saddles, loosened=None, minimum=None):
     """At a point that meets the gradient test (or, ``loosened`` = (tolerance, message), one
     where no step lowers a gradient already at the round-off floor): the result if it is a
     minimum (or saddles are not escaped), else step off the saddle along its unstable mode
-    (None: iterate on)."""
-    try:  # a minimum? Cholesky with a shift that only lifts the rigid-body modes
-        factor(pinned, 0.0, max_tries=1)
-        minimum = True
-    except LinAlgError:
-        minimum = False
+    (None: iterate on). ``minimum``: True when the pinned Hessian was just factored."""
+    if minimum is None:
+        try:  # a minimum? Cholesky with a shift that only lifts the rigid-body modes
+            factor(pinned, 0.0, max_tries=1)
+            minimum = True
+        except LinAlgError:
+            minimum = False
     if loosened is None:
         used = w.tol if gn < w.tol else floor
         msg = _converged_msg(gn, w.tol, used, w.last_step, floor)
@@ -310,29 +349,49 @@ def _stationary(model, w, gn, floor, pinned, escape_saddles, loosened=None):
     return None
 
 
-def _damped_step(model, w, ab, lay, W, pinned, modes, gn, chord_steps):
+def _damped_step(model, w, ab, lay, W, pinned, modes, gn, chord_steps, floor=0.0):
     """The accepted Newton step from ``w``, raising the shift ``w.lam`` until one lowers the
-    energy by a fair share of the prediction: (state, E, g, rho), or None."""
+    energy by a fair share of the prediction: (state, E, g, rho), or None; or, with the
+    gradient below the round-off ``floor``, the size of a pure Newton step (positive definite
+    pinned Hessian) that moves no dof by more than STEP_TOL when neither it nor the
+    ``FLOOR_TRIES`` shifted steps after it are confirmed by the energy or the gradient: the
+    point is stationary to round-off (the floor test of :func:`_newton`, met by the Newton
+    step computed instead of one accepted; raising the shift further only shortens the step:
+    on square-I at 400 nodes per edge it went 40 times, to 1e38, for a gradient that stayed
+    at 4.6e-7, and then the saddle test's eigensolver ran)."""
     s, E, g = w.s, w.E, w.g
+    newton_size, tries_at_floor = None, 0
     for _ in range(40):
         c = cholesky(pinned) if w.lam == 0.0 else None  # a pure Newton step in the gauge
+        pure = c is not None
         if c is None:
-            c, w.lam, fails = factor(ab, max(w.lam, w.lam_pd), shift_floor=1e-12, metric=W)
+            c, w.lam, fails = factor(ab, max(w.lam, w.lam_pd), shift_floor=1e-12, metric=W,
+                                     hint=w.lam_found)
             w.lam_pd = w.lam / 2 if fails else 0.0  # the shift needed is in (lam / 10, lam]
+            w.lam_found = w.lam
         p = -_solve(lay, c, g)
         if w.lam > 0:  # the shift leaves the rigid part of the step arbitrary: remove it
             p = modes.project(p)
         p = _contact_capped(model, s, p)
         pred = g @ p + 0.5 * lay.quad(ab, p)
-        s2, E2, g2 = _chords(model, s.retracted(p), lay, c, modes, chord_steps)
+        noise = 100 * np.finfo(float).eps * max(abs(E), 1.0)
+        # a chord is taken only if it lowers the energy by 1e-12 |E|: never after a step whose
+        # predicted decrease is below the energy's round-off, so none is tried there
+        s2, E2, g2 = _chords(model, s.retracted(p), lay, c, modes,
+                             chord_steps if -pred >= noise else 0)
         rho = (E2 - E) / pred if pred < 0 else -1.0
         if np.isfinite(E2) and rho > 0.1:
             return s2, E2, g2, rho
-        noise = 100 * np.finfo(float).eps * max(abs(E), 1.0)
         if np.isfinite(E2) and -pred < noise and E2 - E < noise:
             # the step's energy change is below round-off: judge it by the gradient
             if np.abs(modes.project(g2)).max() < 0.5 * gn:
                 return s2, E2, g2, 1.0
+            if pure and gn < floor and np.abs(p).max() < STEP_TOL:
+                newton_size = float(np.abs(p).max())
+            if newton_size is not None:
+                tries_at_floor += 1
+                if tries_at_floor > FLOOR_TRIES:
+                    return newton_size
         w.lam = 1e-6 if w.lam == 0.0 else w.lam * 10.0
     return None
 
@@ -355,6 +414,7 @@ def _chords(model, s2, lay, c, modes, chord_steps):
 FLOOR_FACTOR = 8       # the gradient's round-off floor: FLOOR_FACTOR eps max_i H_ii
 STEP_TOL = 1e-10       # at the floor, stop once a Newton step moves no dof by more than this
 FLOOR_ITERATIONS = 8   # ... or after this many iterations at the floor
+FLOOR_TRIES = 4        # shifted steps tried after such a Newton step the energy cannot confirm
 
 
 def _assembled(model, s, Wn):
@@ -366,7 +426,21 @@ def _assembled(model, s, Wn):
     ab, lay = model.hessian(s, hv, hs)
     pinned = np.array(ab, order="F")
     pin_gauge(lay, s.t[0], pinned)
-    return ab, lay, lay.to_band(Wn), pinned
+    return ab, lay, Wn.band(lay), pinned
+
+
+class _Metric:
+    """The diagonal metric of :func:`_newton` (natural dof order) and its banded order in the
+    last layout asked for (the same layout every iteration without contact)."""
+
+    def __init__(self, natural):
+        self.natural = natural
+        self._lay = self._band = None
+
+    def band(self, lay):
+        if lay is not self._lay:
+            self._lay, self._band = lay, lay.to_band(self.natural)
+        return self._band
 
 
 CONTACT_STEP_SHARE = 0.9  # a step reaching a contact is cut to this share of the way there
