@@ -1026,7 +1026,8 @@ def test_square_path_with_contact_completes_at_50_per_edge():
 
 def test_smallest_step_defaults_to_1e_9_with_contact():
     """path.ds_min and bending.ds_min: 1e-6 without [contact], 1e-9 with it (its folds are sharp
-    on the scale of the gap), a value given kept; the resolved value is in the scene's TOML."""
+    on the scale of the gap), a value given kept; a default is resolved anew in a scene derived
+    with [contact] added (e.g. a sweep's contact axis) and in the scene's TOML read back."""
     import der
 
     f = ROOT / "scenes" / "square-I.toml"
@@ -1037,3 +1038,6 @@ def test_smallest_step_defaults_to_1e_9_with_contact():
     given = der.load_scene(f, {"contact.stiffness": 1.0, "path.ds_min": 1e-7}).with_table("path")
     assert given.path.ds_min == 1e-7
     assert der.load_scene(on.to_toml()).path.ds_min == 1e-9
+    derived = off.with_values({"contact.stiffness": 1.0})
+    assert (derived.path.ds_min, derived.bending.ds_min) == (1e-9, 1e-9)
+    assert given.with_values({"contact.activation": 1e-4}).path.ds_min == 1e-7

@@ -198,3 +198,18 @@ def test_edge_length_path_frames_are_drawn_at_their_own_length(tmp_path):
         assert float(fr.fields["energy_J"]) == pytest.approx(float(rows[k]["energy_J"]),
                                                              rel=1e-9)
     assert float(rows[-1]["param"]) == pytest.approx(0.3)
+
+
+def test_path_newton_iterations_count_the_main_path_once():
+    """The main path and its branches are runs of one continuation, each segment recording the
+    count so far: the study's total is the last segment's (a sum counted the main path again
+    for every branch), at least the iterations of its points' own correctors."""
+    import der
+
+    s = der.load_scene(ROOT / "scenes" / "square-I.toml",
+                       {"mesh.nodes_per_edge": 20, "output.vtk": False})
+    p = der.path(s, start=0.0, stop=0.5, progress=False)
+    counts = [r.newton_iterations for r in p.segments]
+    assert len(counts) >= 2 and counts == sorted(counts)
+    assert p.newton_iterations == counts[-1] < sum(counts)
+    assert p.newton_iterations >= sum(pt.newton for pt in p.points)

@@ -144,9 +144,9 @@ class _Parser:
                 tables[t] = self.table(d, t)
                 data[t] = {k: v for k, v in tables[t].items() if v is not None}
         for t in ("path", "bending"):  # the smallest step: its default depends on [contact]
-            if t in tables and tables[t]["ds_min"] is None:
+            if t in tables and tables[t]["ds_min"] is None:  # (kept out of data, so that a
+                # scene derived from this one with [contact] added or removed resolves it anew)
                 tables[t]["ds_min"] = DS_MIN_CONTACT if "contact" in tables else DS_MIN
-                data[t]["ds_min"] = tables[t]["ds_min"]
         ring = self.ring(tables["ring"])
         self.slenderness(ring, tables["section"])
         data["ring"]["edge_length_factors"] = list(ring.edge_length_factors)

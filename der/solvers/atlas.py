@@ -112,8 +112,13 @@ def search_paths(atlas: Atlas):
         rep.note = "the scene's natural curvature is 0: no path to follow"
         return "done"
     stop = spec.path_to or 2 * target
+    extra = {}
+    if atlas.scene.contact is not None:  # the barrier's sharp folds (der.scene.schema)
+        from der.scene.schema import DS_MIN_CONTACT
+
+        extra["ds_min"] = DS_MIN_CONTACT
     segments = trace_parameter_path(sc, atlas.cring, atlas.cmodel, param, 0.0, stop,
-                                    time_budget_s=max(1.0, 0.5 * atlas.left()))
+                                    time_budget_s=max(1.0, 0.5 * atlas.left()), **extra)
     rep.planned = rep.runs = len(segments)
     rep.failed = sum(1 for s in segments if s.status not in ("completed", "returned"))
     for k, seg in enumerate(segments):
@@ -150,8 +155,13 @@ def bend_from(atlas: Atlas, st: AtlasState, pair, direction):
     edges = tuple(site_edge(ring, s) for s in pair)
     cont = Continuation(Problem.bending(model, Loads.at(s0, edges)), stability=None)
     bs = atlas.scene.bending
-    steps = (StepControl(ds=bs.ds, ds_min=bs.ds_min, ds_max=bs.ds_max) if bs
-             else StepControl(ds=0.02, ds_min=1e-6, ds_max=0.1))
+    if bs is None:  # [bending]'s defaults, the smallest step as the scene's contact says
+        from der.scene.schema import DS_MIN, DS_MIN_CONTACT
+
+        ds_min = DS_MIN if atlas.scene.contact is None else DS_MIN_CONTACT
+        steps = StepControl(ds=0.02, ds_min=ds_min, ds_max=0.1)
+    else:
+        steps = StepControl(ds=bs.ds, ds_min=bs.ds_min, ds_max=bs.ds_max)
     return cont.run(s0, 0.0, direction * 2 * math.pi, steps, max_points=atlas.spec.max_points,
                     direction=float(direction), time_budget_s=max(1.0, atlas.left()))
 

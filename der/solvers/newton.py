@@ -372,13 +372,16 @@ def _damped_step(model, w, ab, lay, W, pinned, modes, gn, chord_steps, floor=0.0
         p = -_solve(lay, c, g)
         if w.lam > 0:  # the shift leaves the rigid part of the step arbitrary: remove it
             p = modes.project(p)
+        newton_max = float(np.abs(p).max())  # the step's size before any contact cut
         p = _contact_capped(model, s, p)
         pred = g @ p + 0.5 * lay.quad(ab, p)
         noise = 100 * np.finfo(float).eps * max(abs(E), 1.0)
-        # a chord is taken only if it lowers the energy by 1e-12 |E|: never after a step whose
-        # predicted decrease is below the energy's round-off, so none is tried there
-        s2, E2, g2 = _chords(model, s.retracted(p), lay, c, modes,
-                             chord_steps if -pred >= noise else 0)
+        # no chord after a step whose predicted decrease is below the energy's round-off and
+        # below what a chord must gain to be taken (1e-12 |E|, absolute below |E| = 1: the
+        # round-off's bound alone would skip chords a near-zero energy takes): a heuristic,
+        # nothing bounds a chord's decrease by the step's predicted one
+        skip = -pred < min(noise, 1e-12 * abs(E))
+        s2, E2, g2 = _chords(model, s.retracted(p), lay, c, modes, 0 if skip else chord_steps)
         rho = (E2 - E) / pred if pred < 0 else -1.0
         if np.isfinite(E2) and rho > 0.1:
             return s2, E2, g2, rho
@@ -386,8 +389,8 @@ def _damped_step(model, w, ab, lay, W, pinned, modes, gn, chord_steps, floor=0.0
             # the step's energy change is below round-off: judge it by the gradient
             if np.abs(modes.project(g2)).max() < 0.5 * gn:
                 return s2, E2, g2, 1.0
-            if pure and gn < floor and np.abs(p).max() < STEP_TOL:
-                newton_size = float(np.abs(p).max())
+            if pure and gn < floor and newton_max < STEP_TOL:
+                newton_size = newton_max
             if newton_size is not None:
                 tries_at_floor += 1
                 if tries_at_floor > FLOOR_TRIES:

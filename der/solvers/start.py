@@ -48,7 +48,7 @@ def perturbed_state(ring, seed=0, amplitude=1e-3) -> RodState:
                                                lengths=ring.lbar))
 
 
-def _node_tangents(state, joints, junctions=()):
+def _node_tangents(state, joints, junctions=None):
     """Left and right unit tangents (N, 3) at each node: the bisector of the two edges at a
     smooth vertex; at a rigid joint (where the curve has a kink) each side's end tangent, the
     bisector at the edge's far node reflected in the edge (exact on a circular arc: the edge's
@@ -67,7 +67,8 @@ def _node_tangents(state, joints, junctions=()):
     smooth = np.ones(n, bool)
     smooth[joints] = False
     not_joint = smooth.copy()
-    smooth[junctions] = False
+    junctions = np.asarray([] if junctions is None else junctions, dtype=int)
+    smooth[junctions] = False  # (an int array: an empty tuple would index every element)
     j = np.flatnonzero(~smooth)
     after, before = (j + 1) % n, (j - 1) % n  # far nodes of edge j and of edge j - 1
     for side, far, edge in ((tr, after, j), (tl, before, before)):

@@ -74,7 +74,10 @@ class Path(Result):
 
     @property
     def newton_iterations(self) -> int:
-        return sum(r.newton_iterations for r in self.segments)
+        """Newton iterations of the whole path: the main path and its branches are runs of one
+        continuation, whose count each segment records so far (the last segment's is the
+        total; a sum counted the main path once per branch)."""
+        return max((r.newton_iterations for r in self.segments), default=0)
 
     def _line(self):
         return (f"{self.param} {self.start:g} -> {self.stop:g}, {self.status}, "

@@ -3,14 +3,19 @@
 The barrier (der.kernels.contact) is C2 in each pair's distance but only C1 where a pair
 changes piece: its closest point passes an end of an edge (the distance type changes, as in
 IPC) or its mollifier's threshold is crossed. The Hessian jumps there, and so does the path's
-tangent: every step across is refused by the tangent test, however short. Such a step is
-accepted when the jump is the kink's and no other: some active pair is on another piece at the
-new point than at the last (:meth:`ContactModel.pieces`), and the tangent at the new point of
-the barrier continued smoothly from the last point's pieces
-(:meth:`ContactModel.terms_continued`) is within the test's cosine of the last tangent. Across
-a kink that continued path is the path before it, so its tangent turns no more than along any
-smooth stretch; a corrector that jumped to another branch would land away from it, and is
-refused as before.
+tangent: every step across is refused by the tangent test, however short. A step of at most
+``MAX_DS`` refused by the tangent test alone (its drift below ds) is accepted when the jump is
+explained by a kink: some active pair is on another piece at the new point than at the last
+(:meth:`ContactModel.pieces`), and the tangent at the new point of the barrier continued
+smoothly from the last point's pieces (:meth:`ContactModel.terms_continued`) is within the
+test's cosine of the last tangent. Across a kink that continued path is the path before it, so
+its tangent turns no more than along any smooth stretch. What is checked is the tangent at the
+point reached, not where the point lies: a point moved by ds off the path in a random direction
+gives a continued cosine of 0.06 (square-I, 16 nodes per edge, at 0.4749) and is refused, but a
+corrector that converged on a nearby branch along a soft mode, or a branch point exactly on a
+kink, is not told apart. Folds and index changes across such a step are still found (the
+events' test reads the true model at both points). The next step's predictor is first order
+(the tangent's jump is not the path's curvature).
 """
 from __future__ import annotations
 

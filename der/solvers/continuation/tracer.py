@@ -46,6 +46,7 @@ class _Walk:
     branch: int
     base: PathPoint | None = None   # the point the next step leaves from, if not pts[-1]
     curv: tuple | None = None       # d(tangent)/ds of the last step: the predictor's 2nd order
+    kinked: bool = False            # the last step was accepted across a kink (kinks.py)
     status: str = "completed"
     message: str = ""
 
@@ -326,8 +327,10 @@ class Continuation:
             if switch_at_turns and self._leave_turning_point(walk, ev, nt, progress):
                 return True
         walk.pts.append(pt)
-        # the predictor's second-order term, unless the step was split by its events
-        walk.curv = None if ev else ((nt[0] - walk.tq) / walk.ds, (nt[1] - walk.tl) / walk.ds)
+        # the predictor's second-order term, unless the step was split by its events or
+        # crossed a kink (where the tangent's jump is not the path's curvature)
+        walk.curv = None if ev or walk.kinked else ((nt[0] - walk.tq) / walk.ds,
+                                                    (nt[1] - walk.tl) / walk.ds)
         walk.tq, walk.tl = nt
         walk.ds = steps.next_ds(walk.ds, res[2])
         if progress is not None:
@@ -389,8 +392,10 @@ class Continuation:
         min_cos = steps.min_cos_leaving if leaving else steps.min_cos
         max_drift = steps.max_drift_leaving if leaving else steps.max_drift
         tq, tl = walk.tq, walk.tl
+        walk.kinked = False
         while walk.ds >= steps.ds_min:
             ds = walk.ds
+            walk.kinked = False
             qp, lp = prev.state.q, prev.lam + ds * tl
             if walk.curv is None:
                 pred, lc = prev.state.retracted(ds * tq), lp
@@ -412,9 +417,12 @@ class Continuation:
                 forward = self.w * tq @ sq + tl * sl > 0
                 cosang = self.w * nt[0] @ tq + nt[1] * tl
                 ok = forward and cosang > min_cos and drift < max_drift * ds
-                if not ok and forward and not leaving and drift < ds and ds <= kinks.MAX_DS:
-                    # across a kink of the contact barrier, whose tangent jumps (kinks.py)
-                    ok = kinks.crossed(self, prev, res[0], res[1], (tq, tl), min_cos)
+                if (forward and cosang <= min_cos and not leaving and drift < ds
+                        and ds <= kinks.MAX_DS):
+                    # refused by the tangent test: across a kink of the contact barrier, whose
+                    # tangent jumps (kinks.py), it is taken
+                    ok = walk.kinked = kinks.crossed(self, prev, res[0], res[1], (tq, tl),
+                                                     min_cos)
                 if ok:
                     end = self._end_passed(walk, res[1])
                     if end is None:
