@@ -133,7 +133,7 @@ def close_pairs(x, radius, skip=None):
     dist : (M,) float
         Their segment-segment distances.
     """
-    from der.kernels.contact import pair_distances
+    from der.kernels.contact_distance import pair_distances
 
     if skip is None:
         skip = default_skip(x, radius)
@@ -169,7 +169,7 @@ def close_point_edge_pairs(x, radius, skip, block=BLOCK):
     """
     from scipy.spatial import cKDTree
 
-    from der.kernels.contact import quad_distances
+    from der.kernels.contact_distance import quad_distances
 
     x = np.ascontiguousarray(x, dtype=float)
     n = len(x)
@@ -235,7 +235,7 @@ def self_contact(x, thickness, skip=None):
     pair : (int, int)
         The edges ``(i, j)``, ``i < j``, at that distance (``(-1, -1)`` if none).
     """
-    from der.kernels.contact import pair_distances
+    from der.kernels.contact_distance import pair_distances
 
     x = np.ascontiguousarray(x, dtype=float)
     n = len(x)
