@@ -408,11 +408,7 @@ def _terms_fd(x, nodes, eps_x, d, dhat, kappa, steps, seed):
     assert e == pytest.approx(
         ref.contact_barrier_terms_energy(x, nodes, d, dhat, kappa, w, eps_x), rel=1e-12)
     n = len(x)
-    H = np.zeros((3 * n, 3 * n))
-    for m in range(len(nodes)):  # node-edge blocks repeat their node: accumulate
-        idx = (3 * nodes[m][:, None] + np.arange(3)).ravel()
-        np.add.at(H, (idx[:, None], idx[None, :]), hb[m])
-    np.testing.assert_allclose(H, H.T, rtol=0, atol=1e-12 * np.abs(H).max())
+    H = _dense_symmetric(n, nodes, hb)
     v = rng.normal(size=(n, 3))
     eg, eh = [], []
     for s in steps:
@@ -543,6 +539,17 @@ def test_newton_with_barrier_and_ccd_keeps_layers_apart(mode):
 from pathlib import Path  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def _dense_symmetric(n, nodes, hb):
+    """The dense (3N, 3N) Hessian of the pair blocks ``hb`` on ``nodes`` (node-edge blocks
+    repeat their node: accumulated), checked symmetric."""
+    H = np.zeros((3 * n, 3 * n))
+    for m in range(len(nodes)):
+        idx = (3 * nodes[m][:, None] + np.arange(3)).ravel()
+        np.add.at(H, (idx[:, None], idx[None, :]), hb[m])
+    np.testing.assert_allclose(H, H.T, rtol=0, atol=1e-12 * np.abs(H).max())
+    return H
 
 
 def _scene(name="square-I", *over):
@@ -839,11 +846,7 @@ def _continued_fd(x, xref, nodes, eps_x, d, dhat, kappa, steps, seed):
     assert e == pytest.approx(ref.contact_barrier_continued_energy(
         x, nodes, d, dhat, kappa, w, eps_x, xref), rel=1e-12)
     n = len(x)
-    H = np.zeros((3 * n, 3 * n))
-    for m in range(len(nodes)):
-        idx = (3 * nodes[m][:, None] + np.arange(3)).ravel()
-        np.add.at(H, (idx[:, None], idx[None, :]), hb[m])
-    np.testing.assert_allclose(H, H.T, rtol=0, atol=1e-12 * np.abs(H).max())
+    H = _dense_symmetric(n, nodes, hb)
     v = rng.normal(size=(n, 3))
     eg, eh = [], []
     for s in steps:

@@ -31,7 +31,8 @@ from numba import njit
 
 from der.kernels.contact_ccd import additive_ccd
 from der.kernels.contact_distance import (PARALLEL_EPS, TYPE_EE, TYPE_EP, TYPE_PE, TYPE_PP,
-                                          _distance_at, closest_parameters, pair_distances,
+                                          _distance_at, closest_parameters, edge_vectors,
+                                          pair_distances,
                                           quad_distances, segment_distance, segment_distances)
 
 __all__ = ["PARALLEL_EPS", "TYPE_EE", "TYPE_EP", "TYPE_PE", "TYPE_PP", "additive_ccd",
@@ -283,6 +284,13 @@ def barrier_terms(x, nodes, d, dhat, kappa, weight, eps_x, want_hess):
         Block of pair ``m`` on ``nodes[m]`` (``(0, 12, 12)`` without ``want_hess``). A
         node-edge block names its node twice: scatter with accumulation (``np.add.at``).
     """
+    return _pairs_terms(x, nodes, d, dhat, kappa, weight, eps_x, np.zeros((0, 5)), want_hess)
+
+
+@njit(cache=True)
+def _pairs_terms(x, nodes, d, dhat, kappa, weight, eps_x, types, want_hess):
+    """:func:`barrier_terms` (``types`` with no row) or :func:`barrier_terms_typed`."""
+    typed = types.shape[0] > 0
     n = x.shape[0]
     m = nodes.shape[0]
     grad = np.zeros((n, 3))
@@ -291,9 +299,18 @@ def barrier_terms(x, nodes, d, dhat, kappa, weight, eps_x, want_hess):
     h = np.empty((12, 12))
     e = 0.0
     for k in range(m):
+        if typed and types[k, 4] == 0.0:
+            continue
         nd = nodes[k]
-        ek = mollified_pair_barrier(x[nd[0]], x[nd[1]], x[nd[2]], x[nd[3]], d, dhat, kappa,
-                                    eps_x[k], want_hess, g, h)
+        p0, p1, q0, q1 = x[nd[0]], x[nd[1]], x[nd[2]], x[nd[3]]
+        if typed:
+            sig, tau, ty = typed_parameters(p0, p1, q0, q1, int(types[k, 0]), types[k, 1],
+                                            types[k, 2])
+            ek = pair_barrier_at(p0, p1, q0, q1, sig, tau, ty, d, dhat, kappa, want_hess, g, h)
+            ek = _mollified(p0, p1, q0, q1, ek, eps_x[k], int(types[k, 3]), want_hess, g, h)
+        else:
+            ek = mollified_pair_barrier(p0, p1, q0, q1, d, dhat, kappa, eps_x[k], want_hess, g,
+                                        h)
         if ek == 0.0:
             continue
         wk = weight[k]
@@ -312,12 +329,7 @@ def typed_parameters(p0, p1, q0, q1, ty, sig0, tau0):
     at these parameters (:func:`pair_barrier_at`) is the smooth continuation of its piece.
     Parallel edges (``|a x b|^2 <= PARALLEL_EPS |a|^2 |b|^2``) have no edge-edge piece: for
     ``TYPE_EE`` their own parameters and type are returned."""
-    a0, a1, a2 = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
-    b0, b1, b2 = q1[0] - q0[0], q1[1] - q0[1], q1[2] - q0[2]
-    r0, r1, r2 = p0[0] - q0[0], p0[1] - q0[1], p0[2] - q0[2]
-    aa = a0 * a0 + a1 * a1 + a2 * a2
-    bb = b0 * b0 + b1 * b1 + b2 * b2
-    ab = a0 * b0 + a1 * b1 + a2 * b2
+    a0, a1, a2, b0, b1, b2, r0, r1, r2, aa, bb, ab = edge_vectors(p0, p1, q0, q1)
     if ty == TYPE_PE and bb > 0.0:
         return sig0, (b0 * r0 + b1 * r1 + b2 * r2 + sig0 * ab) / bb, TYPE_PE
     if ty == TYPE_EP and aa > 0.0:
@@ -373,29 +385,7 @@ def barrier_terms_typed(x, nodes, d, dhat, kappa, weight, eps_x, types, want_hes
     the smooth continuation of the barrier from that state's pieces, equal to
     :func:`barrier_terms` wherever no pair has left its piece or come within reach. Arguments
     and returns as :func:`barrier_terms`."""
-    n = x.shape[0]
-    m = nodes.shape[0]
-    grad = np.zeros((n, 3))
-    hess = np.zeros((m if want_hess else 0, 12, 12))
-    g = np.empty(12)
-    h = np.empty((12, 12))
-    e = 0.0
-    for k in range(m):
-        if types[k, 4] == 0.0:
-            continue
-        nd = nodes[k]
-        p0, p1, q0, q1 = x[nd[0]], x[nd[1]], x[nd[2]], x[nd[3]]
-        sig, tau, ty = typed_parameters(p0, p1, q0, q1, int(types[k, 0]), types[k, 1],
-                                        types[k, 2])
-        ek = pair_barrier_at(p0, p1, q0, q1, sig, tau, ty, d, dhat, kappa, want_hess, g, h)
-        ek = _mollified(p0, p1, q0, q1, ek, eps_x[k], int(types[k, 3]), want_hess, g, h)
-        if ek == 0.0:
-            continue
-        wk = weight[k]
-        e += wk * ek
-        if ek != np.inf:
-            _accumulate(k, nd, wk, g, h, want_hess, grad, hess)
-    return e, grad, hess
+    return _pairs_terms(x, nodes, d, dhat, kappa, weight, eps_x, types, want_hess)
 
 
 @njit(cache=True)

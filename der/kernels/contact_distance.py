@@ -28,6 +28,19 @@ TYPE_PP, TYPE_PE, TYPE_EP, TYPE_EE = 0, 1, 2, 3  # PE: a point of p vs edge q (t
 
 
 @njit(cache=True)
+def edge_vectors(p0, p1, q0, q1):
+    """The components of ``a = p1 - p0``, ``b = q1 - q0``, ``r = p0 - q0`` and the products
+    ``a.a``, ``b.b``, ``a.b`` (a flat tuple of 12 floats)."""
+    a0, a1, a2 = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
+    b0, b1, b2 = q1[0] - q0[0], q1[1] - q0[1], q1[2] - q0[2]
+    r0, r1, r2 = p0[0] - q0[0], p0[1] - q0[1], p0[2] - q0[2]
+    aa = a0 * a0 + a1 * a1 + a2 * a2
+    bb = b0 * b0 + b1 * b1 + b2 * b2
+    ab = a0 * b0 + a1 * b1 + a2 * b2
+    return a0, a1, a2, b0, b1, b2, r0, r1, r2, aa, bb, ab
+
+
+@njit(cache=True)
 def closest_parameters(p0, p1, q0, q1):
     """Closest-point parameters of segments ``p0-p1`` and ``q0-q1`` (arrays (3,)).
 
@@ -39,12 +52,7 @@ def closest_parameters(p0, p1, q0, q1):
         ``TYPE_PP`` (both at endpoints), ``TYPE_PE`` (tau free: an endpoint of p against edge q),
         ``TYPE_EP`` (sigma free) or ``TYPE_EE`` (both free).
     """
-    a0, a1, a2 = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
-    b0, b1, b2 = q1[0] - q0[0], q1[1] - q0[1], q1[2] - q0[2]
-    r0, r1, r2 = p0[0] - q0[0], p0[1] - q0[1], p0[2] - q0[2]
-    aa = a0 * a0 + a1 * a1 + a2 * a2
-    bb = b0 * b0 + b1 * b1 + b2 * b2
-    ab = a0 * b0 + a1 * b1 + a2 * b2
+    a0, a1, a2, b0, b1, b2, r0, r1, r2, aa, bb, ab = edge_vectors(p0, p1, q0, q1)
     ar = a0 * r0 + a1 * r1 + a2 * r2
     br = b0 * r0 + b1 * r1 + b2 * r2
     n0, n1, n2 = a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0

@@ -117,27 +117,7 @@ def segment_distances_all_pieces(p0, p1, q0, q1):
     closest points fall inside, unless the edges are parallel to ``CONTACT_PARALLEL_EPS``).
 
     Returns (M,) distances."""
-    def dot(u, v):
-        return np.einsum("ij,ij->i", u, v)
-
-    cands = [np.linalg.norm(u - v, axis=1) for u in (p0, p1) for v in (q0, q1)]
-    for pt, e0, e1 in ((p0, q0, q1), (p1, q0, q1), (q0, p0, p1), (q1, p0, p1)):
-        u = e1 - e0
-        with np.errstate(divide="ignore", invalid="ignore"):  # zero-length edges: no foot
-            t = dot(pt - e0, u) / dot(u, u)
-            dl = np.linalg.norm(np.cross(pt - e0, u), axis=1) / np.linalg.norm(u, axis=1)
-        cands.append(np.where((t > 0) & (t < 1), dl, np.inf))
-    a, b, r = p1 - p0, q1 - q0, p0 - q0
-    n = np.cross(a, b)
-    nn = dot(n, n)
-    ok = nn > CONTACT_PARALLEL_EPS * dot(a, a) * dot(b, b)
-    nns = np.where(ok, nn, 1.0)
-    # closest points of the two lines: r + s a - t b normal to a and b
-    s = -dot(np.cross(b, n), r) / nns
-    t = -dot(np.cross(a, n), r) / nns
-    inside = ok & (s > 0) & (s < 1) & (t > 0) & (t < 1)
-    cands.append(np.where(inside, np.abs(dot(r, n)) / np.sqrt(nns), np.inf))
-    return np.min(cands, axis=0)
+    return _distance_pieces(p0, p1, q0, q1, False).min(axis=1)
 
 
 def contact_barrier_energy(x, pi, pj, d, dhat, kappa, weight):
