@@ -992,7 +992,8 @@ def test_kink_steps_need_a_piece_change_and_a_continued_tangent():
     cont = SimpleNamespace(p=SimpleNamespace(model_at=lambda lam: model), _last_factored=None)
     st = SimpleNamespace(x=x0)
     prev = SimpleNamespace(state=st)
-    assert not kinks.crossed(cont, prev, st, 0.0, (None, 0.0), 0.97)  # no piece changed
+    # no piece changed
+    assert not kinks.crossed(cont, prev, st, 0.0, (None, 0.0), (None, 0.0), 0.97)
     assert kinks.continued_tangent(cont, st, 0.0, st, (None, 0.0)) is None  # nothing factored
     assert kinks.MAX_DS <= 1e-4
 

@@ -26,6 +26,25 @@ import numpy as np
 MAX_DS = 1e-4  # a step this short at most crosses a kink: the path on either side is resolved
 
 
+def _solve_tangent(cont, bs, glam, orient):
+    """The unit tangent of the bordered system just factored in ``bs`` (its rows' ``clam``,
+    ``dg/dlam`` = ``glam``), oriented along ``orient`` = (tq, tlam); None if not finite."""
+    clam = np.array([r.clam for r in bs.rows])
+    b = np.concatenate([glam, -clam])
+    tq, tlam = orient
+    nd = bs.nd
+    c = np.concatenate([cont.w * tq, np.zeros(bs.nc)])
+    z, dl = bs.solve(b, c, tlam, np.zeros(nd + bs.nc), 1.0)
+    dq = z[:nd]
+    nrm = math.sqrt(cont.w * dq @ dq + dl * dl)
+    if not np.isfinite(nrm) or nrm == 0.0:
+        return None
+    dq, dl = dq / nrm, dl / nrm
+    if cont.w * dq @ tq + dl * tlam < 0:
+        dq, dl = -dq, -dl
+    return dq, dl
+
+
 def continued_tangent(cont, state, lam, ref, prev):
     """The unit tangent at (state, lam) of the path of the model whose barrier is continued from
     the pieces of the state ``ref`` (oriented along ``prev`` = (tq, tlam)), or None if its
@@ -43,31 +62,51 @@ def continued_tangent(cont, state, lam, ref, prev):
     cont.factorizations += 1
     if not ok:
         return None
-    clam = np.array([r.clam for r in bs.rows])
-    b = np.concatenate([cont._glam, -clam])
-    tq, tlam = prev
-    nd = bs.nd
-    c = np.concatenate([cont.w * tq, np.zeros(bs.nc)])
-    z, dl = bs.solve(b, c, tlam, np.zeros(nd + bs.nc), 1.0)
-    dq = z[:nd]
-    nrm = math.sqrt(cont.w * dq @ dq + dl * dl)
-    if not np.isfinite(nrm) or nrm == 0.0:
+    return _solve_tangent(cont, bs, cont._glam, prev)
+
+
+def continued_tangent_back(cont, prev, ref, orient):
+    """The unit tangent at the path point ``prev`` of the path of the model whose barrier is
+    continued from the pieces of the state ``ref`` (oriented along ``orient``), or None if it
+    fails: its local Hessians, constraint rows and ``dg/dlam`` made there (as
+    :meth:`Continuation._system` makes them), factored in the shared solver (or one of its own
+    for rows of another band), so the cached factorisation is dropped."""
+    from der.solvers.continuation.bordered import BorderedSolver
+
+    state, lam = prev.state, prev.lam
+    model = cont.p.model_at(lam)
+    _, _, hv, hs = model.local_hessians(state)
+    glam = cont.p.dg_dlam(state, lam)
+    rows = cont.constraints(state, lam)
+    _, _, H, nodes = model.contact.terms_continued(state.x, ref.x)
+    cont._last_factored = None
+    key = BorderedSolver.key(rows)
+    bs = cont._bs if getattr(cont, "_bs_key", None) == key else BorderedSolver(model, rows)
+    bs.rows = rows
+    ok = bs.factor(hv, hs, (H, nodes) if len(nodes) else None)
+    cont.factorizations += 1
+    if not ok:
         return None
-    dq, dl = dq / nrm, dl / nrm
-    if cont.w * dq @ tq + dl * tlam < 0:
-        dq, dl = -dq, -dl
-    return dq, dl
+    return _solve_tangent(cont, bs, glam, orient)
 
 
-def crossed(cont, prev, state, lam, prev_tangent, min_cos):
+def _cos(cont, a, b):
+    return float(cont.w * a[0] @ b[0] + a[1] * b[1])
+
+
+def crossed(cont, prev, state, lam, prev_tangent, new_tangent, min_cos):
     """Did the step from the point ``prev`` to (state, lam), refused by the tangent test, cross
     a kink of the barrier and nothing else (module docstring)? ``state`` must be the point of
-    the last ``cont.tangent`` call."""
+    the last ``cont.tangent`` call, ``new_tangent`` its tangent (oriented by the step). Any
+    failure of the test's factorisations or solves is a refusal."""
     contact = cont.p.model_at(lam).contact
-    if contact is None or contact.pieces(state.x, prev.state.x)[1] == 0:
+    try:
+        if contact is None or contact.pieces(state.x, prev.state.x)[1] == 0:
+            return False
+        t = continued_tangent(cont, state, lam, prev.state, prev_tangent)
+        if t is None or not _cos(cont, t, prev_tangent) > min_cos:
+            return False
+        tb = continued_tangent_back(cont, prev, state, new_tangent)
+        return tb is not None and _cos(cont, tb, new_tangent) > min_cos
+    except (ArithmeticError, ValueError):  # np.linalg.LinAlgError is a ValueError
         return False
-    t = continued_tangent(cont, state, lam, prev.state, prev_tangent)
-    if t is None:
-        return False
-    tq, tl = prev_tangent
-    return cont.w * t[0] @ tq + t[1] * tl > min_cos

@@ -421,7 +421,7 @@ class Continuation:
                         and ds <= kinks.MAX_DS):
                     # refused by the tangent test: across a kink of the contact barrier, whose
                     # tangent jumps (kinks.py), it is taken
-                    ok = walk.kinked = kinks.crossed(self, prev, res[0], res[1], (tq, tl),
+                    ok = walk.kinked = kinks.crossed(self, prev, res[0], res[1], (tq, tl), nt,
                                                      min_cos)
                 if ok:
                     end = self._end_passed(walk, res[1])
