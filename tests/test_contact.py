@@ -976,9 +976,85 @@ def test_a_path_crosses_the_barriers_kinks_at_the_default_thickness():
     assert "contact" in [e.kind for e in p.events]
 
 
+def test_a_kink_step_must_land_on_the_path(monkeypatch):
+    """The guard reads where a step lands, not only the continued tangent there. square-I at 16
+    per edge: the step across the kink at 0.4749 (8 pairs coming within reach; tangent cos 0.64)
+    is taken, its secant in the plane of the last and new tangents (cos 1 - 1e-9, 0.30 along
+    the last, 0.78 along the new) and the tangent of the barrier continued from the last
+    point's pieces at its point the last tangent (cos 1 - 2e-9). Its point moved by ds / 2
+    either way along either of the two softest modes of the Hessian there (in the arclength
+    plane; one of the four moves back off the kink) keeps that continued tangent (cos 1 - 6e-7:
+    the guard on it alone took the step) but its secant leaves the plane (cos 0.89 to 0.91):
+    refused."""
+    import der
+    from scipy.linalg import eigh, null_space
+
+    from der.solvers.continuation import kinks
+
+    offered = []
+    crossed = kinks.crossed
+
+    def record(cont, prev, state, lam, t0, t1, min_cos):
+        ok = crossed(cont, prev, state, lam, t0, t1, min_cos)
+        offered.append((cont, prev, state, lam, t0, t1, ok))
+        return ok
+
+    monkeypatch.setattr(kinks, "crossed", record)
+    s = der.load_scene(ROOT / "scenes" / "square-I.toml",
+                       {"mesh.nodes_per_edge": 16, "output.vtk": False, "contact.stiffness": 1.0})
+    p = der.path(s, stop=0.6, progress=False)
+    assert p.completed
+    taken = [o for o in offered if o[6]]
+    assert len(taken) == 1
+    cont, prev, state, lam, t0, t1, _ = taken[0]
+    assert lam == pytest.approx(0.47493, abs=1e-5)
+
+    def tangent_at(y):  # as the tracer has it: oriented by the step's secant
+        tq, tl = cont.tangent(y, lam, t0)
+        if cont.w * tq @ (y.q - prev.state.q) + tl * (lam - prev.lam) < 0:
+            tq, tl = -tq, -tl
+        return tq, tl
+
+    def cos(a, b):
+        return cont.w * a[0] @ b[0] + a[1] * b[1]
+
+    # the step taken: as the tracer took it
+    t1 = tangent_at(state)
+    assert cos(t0, t1) < 0.7
+    sec, a, b = kinks.secant_in_plane(cont, prev, state, lam, t0, t1)
+    assert sec > 1 - 1e-6 and a > 0.2 and b > 0.5
+    assert cos(kinks.continued_tangent(cont, state, lam, prev.state, t0), t0) > 1 - 1e-8
+    tangent_at(state)
+    assert crossed(cont, prev, state, lam, t0, t1, 0.97)
+    # its point moved along the softest modes of the constrained Hessian there
+    bs = cont._factored(state, lam)[4]
+    nd, nc = bs.nd, bs.nc
+    K = np.array([bs.K_matvec(e) for e in np.eye(nd + nc)]).T
+    Z = null_space(K[nd:, :nd])
+    modes = Z @ eigh(Z.T @ K[:nd, :nd] @ Z)[1][:, :2]
+    dq = state.q - prev.state.q
+    ds = np.sqrt(cont.w * dq @ dq + (lam - prev.lam) ** 2)
+    refused = 0
+    for v in modes.T:
+        v = v - (v @ t0[0]) / (t0[0] @ t0[0]) * t0[0]  # the arclength equation still holds
+        v /= np.sqrt(cont.w * v @ v)
+        for sign in (1.0, -1.0):
+            y = state.retracted(0.5 * sign * ds * v)
+            if cont.p.model_at(lam).contact.pieces(y.x, prev.state.x)[1] == 0:
+                continue  # moved back off the kink: not a kink step
+            ty = tangent_at(y)
+            assert cos(kinks.continued_tangent(cont, y, lam, prev.state, t0), t0) > 1 - 1e-5
+            assert kinks.secant_in_plane(cont, prev, y, lam, t0, ty)[0] < 0.95
+            tangent_at(y)
+            assert not crossed(cont, prev, y, lam, t0, ty, 0.97)
+            refused += 1
+    assert refused >= 3
+
+
 def test_kink_steps_need_a_piece_change_and_a_continued_tangent():
-    """kinks.crossed refuses a step across which no active pair changed piece, and one too
-    long (kinks.MAX_DS) is not offered to it."""
+    """kinks.crossed refuses a step across which no active pair changed piece, and one whose
+    test fails (here the model at the new point); one too long (kinks.MAX_DS) is not offered
+    to it."""
     from types import SimpleNamespace
 
     from der.solvers.continuation import kinks
@@ -996,6 +1072,13 @@ def test_kink_steps_need_a_piece_change_and_a_continued_tangent():
     assert not kinks.crossed(cont, prev, st, 0.0, (None, 0.0), (None, 0.0), 0.97)
     assert kinks.continued_tangent(cont, st, 0.0, st, (None, 0.0)) is None  # nothing factored
     assert kinks.MAX_DS <= 1e-4
+
+    def outside(lam):
+        raise ValueError("a model that cannot be built")
+
+    # a failure is a refused step, not an exception
+    bad = SimpleNamespace(p=SimpleNamespace(model_at=outside), _last_factored=None)
+    assert not kinks.crossed(bad, prev, st, 0.0, (None, 0.0), (None, 0.0), 0.97)
 
 
 def test_hexagon_bending_ramp_with_contact_starts():
