@@ -10,8 +10,8 @@ from pathlib import Path
 from der.scene.errors import SceneError
 from der.scene.mesh import mesh_problem
 from der.scene.overrides import apply_overrides, parse_overrides
-from der.scene.schema import (DEFAULTED_TABLES, DS_MIN, DS_MIN_CONTACT, REQUIRED, REQUIRED_TABLES,
-                              SCHEMA, Bad, check_value)
+from der.scene.schema import (DEFAULTED_TABLES, REQUIRED, REQUIRED_TABLES, SCHEMA, Bad,
+                              check_value, default_ds_min)
 from der.scene.specs import (BendingSpec, BvpSpec, CompareSpec, ContactSpec, CurvatureSpec,
                              DynamicsSpec, MaterialSpec, MeshSpec, OutputSpec, PathSpec, RelaxSpec,
                              RingSpec, STUDIES, SectionSpec, StabilitySpec, StatesSpec)
@@ -146,7 +146,7 @@ class _Parser:
         for t in ("path", "bending"):  # the smallest step: its default depends on [contact]
             if t in tables and tables[t]["ds_min"] is None:  # (kept out of data, so that a
                 # scene derived from this one with [contact] added or removed resolves it anew)
-                tables[t]["ds_min"] = DS_MIN_CONTACT if "contact" in tables else DS_MIN
+                tables[t]["ds_min"] = default_ds_min("contact" in tables)
         ring = self.ring(tables["ring"])
         self.slenderness(ring, tables["section"])
         data["ring"]["edge_length_factors"] = list(ring.edge_length_factors)

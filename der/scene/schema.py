@@ -164,6 +164,13 @@ POS = number(gt=0.0)
 # the smallest continuation step of [path] and [bending] by default; with [contact] smaller: the
 # barrier makes a path's folds sharp on the scale of the gap (docs/contact.md)
 DS_MIN, DS_MIN_CONTACT = 1e-6, 1e-9
+
+
+def default_ds_min(with_contact: bool) -> float:
+    """The smallest continuation step of [path] and [bending] when the scene does not set it."""
+    return DS_MIN_CONTACT if with_contact else DS_MIN
+
+
 NONNEG = number(ge=0.0)
 FINITE = number()
 

@@ -156,10 +156,10 @@ def bend_from(atlas: Atlas, st: AtlasState, pair, direction):
     cont = Continuation(Problem.bending(model, Loads.at(s0, edges)), stability=None)
     bs = atlas.scene.bending
     if bs is None:  # [bending]'s defaults, the smallest step as the scene's contact says
-        from der.scene.schema import DS_MIN, DS_MIN_CONTACT
+        from der.scene.schema import default_ds_min
 
-        ds_min = DS_MIN if atlas.scene.contact is None else DS_MIN_CONTACT
-        steps = StepControl(ds=0.02, ds_min=ds_min, ds_max=0.1)
+        steps = StepControl(ds=0.02, ds_min=default_ds_min(atlas.scene.contact is not None),
+                            ds_max=0.1)
     else:
         steps = StepControl(ds=bs.ds, ds_min=bs.ds_min, ds_max=bs.ds_max)
     return cont.run(s0, 0.0, direction * 2 * math.pi, steps, max_points=atlas.spec.max_points,
