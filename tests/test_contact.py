@@ -916,6 +916,25 @@ def test_continued_barrier_matches_twin_and_finite_differences(name):
             np.testing.assert_array_equal(a, b)
 
 
+def test_continued_edge_edge_piece_of_edges_turned_parallel_is_the_segment_distance():
+    """An edge-edge pair at the reference that is parallel (|a x b|^2 below PARALLEL_EPS) at
+    the state has no line-line piece there: kernel and twin both take the segment distance (the
+    mollifier makes it small, but not zero)."""
+    d, dhat = 0.05, 0.1
+    nodes, w = np.array([[0, 1, 2, 3]], np.int64), np.ones(1)
+
+    def pair(phi):  # edge 1 turned by phi about z, 0.12 above edge 0, overlapping it
+        return np.array([[0.0, 0, 0], [1.0, 0, 0], [0.2, -0.5 * np.sin(phi), 0.12],
+                         [0.2 + np.cos(phi), 0.5 * np.sin(phi), 0.12]])
+
+    xref, x = pair(2e-4), pair(5e-6)
+    eps_x = np.array([1e-6])  # the mollifier's threshold on |a x b|^2, above both
+    assert kc.closest_parameters(*xref[nodes[0]])[2] == kc.TYPE_EE
+    e = _continued(x, xref, nodes, eps_x, d, dhat, 1.0, w, False)[0]
+    e_ref = ref.contact_barrier_continued_energy(x, nodes, d, dhat, 1.0, w, eps_x, xref)
+    assert e > 0 and e == pytest.approx(e_ref, rel=1e-9)
+
+
 def test_barrier_hessian_jumps_at_a_kink_and_the_continued_one_does_not():
     """A node sliding past the end of an edge: the barrier's Hessian jumps (it is C1 there),
     the barrier continued from one side changes by O(step)."""

@@ -215,7 +215,7 @@ def contact_barrier_continued_energy(x, nodes, d, dhat, kappa, weight, eps_x, xr
     candidate that is the segment distance at ``xref`` (the smallest of the nine), taken at ``x``
     without its foot's bounds; its mollifier is the polynomial if ``|a x b|^2`` was below
     ``eps_x`` at ``xref``, else 1; a pair whose gap was not below ``dhat`` at ``xref`` is left
-    out."""
+    out. An edge-edge piece of edges parallel at ``x`` is the segment distance there."""
     def at(y):
         return tuple(y[nodes[:, k]] for k in range(4))
 
@@ -224,6 +224,10 @@ def contact_barrier_continued_energy(x, nodes, d, dhat, kappa, weight, eps_x, xr
     near = cref[np.arange(len(nodes)), piece] - d < dhat
     p0, p1, q0, q1 = at(x)
     D = _distance_pieces(p0, p1, q0, q1, True)[np.arange(len(nodes)), piece]
+    # an edge-edge piece whose edges are parallel at x has no line-line distance there: like
+    # the kernel (typed_parameters), take the segment distance
+    lost = (piece == 8) & ~np.isfinite(D)
+    D = np.where(lost, _distance_pieces(p0, p1, q0, q1, False).min(axis=1), D)
     g = D - d
     act = near & (g > 0) & (g < dhat)
     gs = np.where(act, g, dhat)
