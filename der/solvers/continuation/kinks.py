@@ -45,25 +45,6 @@ import numpy as np
 MAX_DS = 1e-4  # a step this short at most crosses a kink: the path on either side is resolved
 
 
-def _solve_tangent(cont, bs, glam, orient):
-    """The unit tangent of the bordered system just factored in ``bs`` (its rows' ``clam``,
-    ``dg/dlam`` = ``glam``), oriented along ``orient`` = (tq, tlam); None if not finite."""
-    clam = np.array([r.clam for r in bs.rows])
-    b = np.concatenate([glam, -clam])
-    tq, tlam = orient
-    nd = bs.nd
-    c = np.concatenate([cont.w * tq, np.zeros(bs.nc)])
-    z, dl = bs.solve(b, c, tlam, np.zeros(nd + bs.nc), 1.0)
-    dq = z[:nd]
-    nrm = math.sqrt(cont.w * dq @ dq + dl * dl)
-    if not np.isfinite(nrm) or nrm == 0.0:
-        return None
-    dq, dl = dq / nrm, dl / nrm
-    if cont.w * dq @ tq + dl * tlam < 0:
-        dq, dl = -dq, -dl
-    return dq, dl
-
-
 def continued_tangent(cont, state, lam, ref, prev):
     """The unit tangent at (state, lam) of the path of the model whose barrier is continued from
     the pieces of the state ``ref`` (oriented along ``prev`` = (tq, tlam)), or None if its
@@ -81,7 +62,13 @@ def continued_tangent(cont, state, lam, ref, prev):
     cont.factorizations += 1
     if not ok:
         return None
-    return _solve_tangent(cont, bs, cont._glam, prev)
+    clam = np.array([r.clam for r in bs.rows])
+    try:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = cont.unit_tangent(bs, np.concatenate([cont._glam, -clam]), prev)
+    except ZeroDivisionError:
+        return None
+    return t if np.isfinite(t[1]) and np.all(np.isfinite(t[0])) else None  # a zero solution
 
 
 def secant_in_plane(cont, prev, state, lam, t0, t1):

@@ -113,8 +113,13 @@ class Continuation:
 
     def tangent(self, state, lam, prev):
         """Unit tangent (tq, tlam), oriented along ``prev`` = (tq, tlam)."""
-        tq, tlam = prev
         _, _, bs, ok, b, _, _ = self._system(state, lam)
+        return self.unit_tangent(bs, b, prev)
+
+    def unit_tangent(self, bs, b, prev):
+        """The unit tangent of the bordered system factored in ``bs`` whose parameter column is
+        ``b`` (dg/dlam and the rows' dc/dlam), oriented along ``prev`` = (tq, tlam)."""
+        tq, tlam = prev
         nd = bs.nd
         c = np.concatenate([self.w * tq, np.zeros(bs.nc)])
         z, dl = bs.solve(b, c, tlam, np.zeros(nd + bs.nc), 1.0)
