@@ -79,7 +79,8 @@ import numpy as np
 from der.output.frames import RingFrame
 from der.output.vtk_blocks import (EDGE_ARRAYS, NODE_ARRAYS, RESERVED_FIELDS, centreline_block,
                                    frame_fields, strip_block)
-from der.output.vtk_xml import atomic_write, read_vtu_arrays, write_vtu, xml_document
+from der.output.vtk_xml import XML_HEAD, atomic_write, read_vtu_arrays, write_vtu, xml_attr
+
 
 
 def _write_blocks(folder, stem, frame, strip):
@@ -97,6 +98,20 @@ def _check_time(time, previous):
         raise ValueError(f"pvd timesteps must increase strictly: {time!r} after {previous!r}")
 
 
+def _pvd_line(time, part, name, file):
+    """One ``<DataSet>`` line of a ``.pvd``."""
+    line = (f'    <DataSet timestep={xml_attr(repr(float(time)))} group="" part="{int(part)}" '
+            f"file={xml_attr(Path(file).as_posix())}")
+    return line + (f" name={xml_attr(name)} />" if name else " />")
+
+
+def _write_pvd_lines(path, lines):
+    return atomic_write(path, XML_HEAD + '<VTKFile type="Collection" version="0.1" '
+                        'byte_order="LittleEndian">\n  <Collection>\n'
+                        + "".join(line + "\n" for line in lines)
+                        + "  </Collection>\n</VTKFile>\n")
+
+
 def write_pvd(path, entries):
     """Write a ParaView collection; returns its path.
 
@@ -104,8 +119,7 @@ def write_pvd(path, entries):
     the ``.pvd``. Entries of one timestep (its parts) are consecutive; timesteps increase
     strictly (ValueError otherwise).
     """
-    root = ET.Element("VTKFile", type="Collection", version="0.1", byte_order="LittleEndian")
-    coll = ET.SubElement(root, "Collection")
+    lines = []
     previous = None
     for entry in entries:
         time, part, name, file = entry if len(entry) == 4 else (entry[0], 0, None, entry[1])
@@ -115,12 +129,8 @@ def write_pvd(path, entries):
             previous = time
         elif time != previous:
             raise ValueError(f"part {part} at timestep {time!r} does not follow its part 0")
-        el = ET.SubElement(coll, "DataSet", timestep=repr(time), group="", part=str(part),
-                           file=Path(file).as_posix())
-        if name:
-            el.set("name", name)
-    ET.indent(root)
-    return atomic_write(path, xml_document(root))
+        lines.append(_pvd_line(time, part, name, file))
+    return _write_pvd_lines(path, lines)
 
 
 def write_state(folder, name, frame: RingFrame, strip=True) -> Path:
@@ -161,6 +171,7 @@ class AnimationWriter:
         self.frames_dir = "frames" if name == "animation" else f"{name}_frames"
         self.path = self.folder / f"{name}.pvd"
         self.entries = []                     # (time, part, block name, relative file)
+        self._lines = []                      # their lines in the .pvd
         self.n_frames = 0
         self.last_time = None
         self.closed = False
@@ -175,9 +186,10 @@ class AnimationWriter:
         parts = _write_blocks(self.folder / self.frames_dir, stem, frame, self.strip)
         for i, (b, p) in enumerate(parts):
             self.entries.append((frame.time, i, b, f"{self.frames_dir}/{p.name}"))
+            self._lines.append(_pvd_line(*self.entries[-1]))
         self.n_frames += 1
         self.last_time = frame.time
-        write_pvd(self.path, self.entries)
+        _write_pvd_lines(self.path, self._lines)
         return parts[0][1]
 
     def __len__(self):
@@ -186,7 +198,7 @@ class AnimationWriter:
     def close(self):
         """Write the ``.pvd`` a last time (also when no frame was added)."""
         if not self.closed:
-            write_pvd(self.path, self.entries)
+            _write_pvd_lines(self.path, self._lines)
             self.closed = True
 
     def __enter__(self):

@@ -1,9 +1,11 @@
 """VTK XML UnstructuredGrid files (``.vtu``) written and read with numpy, xml, zlib and base64.
 
-Arrays are inline zlib-compressed base64 (``format="binary"``, ``UInt64`` headers), field data
+Arrays are inline zlib-compressed base64 (``format="binary"``, ``UInt64`` headers, zlib's level
+``ZLIB_LEVEL``), field data
 values stored by type (strings as UTF-8 bytes in ``UInt8``, booleans ``Int8``, integers
 ``Int64``, floats ``Float64``: :mod:`der.output.vtk`, Field data); the reader takes inline ascii
-or binary arrays, compressed or not. Files are written to a temporary name and renamed.
+or binary arrays, compressed or not. Files are written as text built directly (ElementTree only
+reads) to a temporary name and renamed.
 """
 from __future__ import annotations
 
@@ -11,6 +13,7 @@ import base64
 import os
 import xml.etree.ElementTree as ET
 import zlib
+from xml.sax.saxutils import quoteattr
 from pathlib import Path
 
 import numpy as np
@@ -53,7 +56,17 @@ def field_values(arrays: dict) -> dict:
     return out
 
 
-def _data_array(parent, name, array, tag="DataArray"):
+ZLIB_LEVEL = 1  # zlib's fastest level: about 3x faster than its default on these arrays
+
+
+def xml_attr(value):
+    """An XML attribute value, quoted and escaped."""
+    return quoteattr(str(value))
+
+
+def data_array(name, array, extra=""):
+    """One ``<DataArray>`` element as text: inline zlib-compressed base64 (``UInt64``
+    headers), ascii if empty. ``extra``: more attributes, already formatted."""
     a = np.asarray(array)
     if a.dtype == bool:
         a = a.astype(np.int8)
@@ -61,23 +74,20 @@ def _data_array(parent, name, array, tag="DataArray"):
     vtype = _NUMPY_TO_VTK.get(a.dtype.newbyteorder("="))
     if vtype is None:
         raise ValueError(f"array {name!r}: dtype {a.dtype} cannot be written to VTK")
-    el = ET.SubElement(parent, tag, type=vtype)
+    head = f'<DataArray type="{vtype}"'
     if name is not None:
-        el.set("Name", name)
+        head += f" Name={xml_attr(name)}"
     if a.ndim == 2:
-        el.set("NumberOfComponents", str(a.shape[1]))
+        head += f' NumberOfComponents="{a.shape[1]}"'
     elif a.ndim != 1:
         raise ValueError(f"array {name!r} must have 1 or 2 axes, got shape {a.shape}")
     raw = a.tobytes()
     if not raw:                      # an empty array (an empty string): ascii, no blocks
-        el.set("format", "ascii")
-        el.text = " "
-        return el
-    el.set("format", "binary")
-    packed = zlib.compress(raw)
+        return f'{head} format="ascii"{extra}> </DataArray>'
+    packed = zlib.compress(raw, ZLIB_LEVEL)
     header = np.array([1, len(raw), len(raw), len(packed)], dtype="<u8").tobytes()
-    el.text = (base64.b64encode(header) + base64.b64encode(packed)).decode("ascii")
-    return el
+    text = (base64.b64encode(header) + base64.b64encode(packed)).decode("ascii")
+    return f'{head} format="binary"{extra}>{text}</DataArray>'
 
 
 def atomic_write(path, text):
@@ -89,33 +99,30 @@ def atomic_write(path, text):
     return path
 
 
-def xml_document(root):
-    return '<?xml version="1.0"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+XML_HEAD = '<?xml version="1.0"?>\n'
 
 
 def write_vtu(path, block: Block, fields: dict):
     """Write one :class:`Block` with field data ``fields`` to the ``.vtu`` file ``path``."""
-    root = ET.Element("VTKFile", type="UnstructuredGrid", version="1.0",
-                      byte_order="LittleEndian", header_type="UInt64",
-                      compressor="vtkZLibDataCompressor")
-    grid = ET.SubElement(root, "UnstructuredGrid")
-    fd = ET.SubElement(grid, "FieldData")
+    parts = [XML_HEAD, '<VTKFile type="UnstructuredGrid" version="1.0" '
+             'byte_order="LittleEndian" header_type="UInt64" compressor="vtkZLibDataCompressor">'
+             "<UnstructuredGrid><FieldData>"]
     for k, v in fields.items():
-        el = _data_array(fd, k, _field_array(v))
-        el.set("NumberOfTuples", str(len(_field_array(v))))
+        a = _field_array(v)
+        parts.append(data_array(k, a, f' NumberOfTuples="{len(a)}"'))
     cells = np.asarray(block.cells, dtype=np.int64)
-    piece = ET.SubElement(grid, "Piece", NumberOfPoints=str(len(block.points)),
-                          NumberOfCells=str(len(cells)))
+    parts.append(f'</FieldData><Piece NumberOfPoints="{len(block.points)}" '
+                 f'NumberOfCells="{len(cells)}">')
     for tag, data in (("PointData", block.point_data), ("CellData", block.cell_data)):
-        el = ET.SubElement(piece, tag)
-        for k, v in data.items():
-            _data_array(el, k, v)
-    _data_array(ET.SubElement(piece, "Points"), "Points", np.asarray(block.points, float))
-    cel = ET.SubElement(piece, "Cells")
-    _data_array(cel, "connectivity", cells.ravel())
-    _data_array(cel, "offsets", cells.shape[1] * np.arange(1, len(cells) + 1, dtype=np.int64))
-    _data_array(cel, "types", np.full(len(cells), block.cell_type, dtype=np.uint8))
-    return atomic_write(path, xml_document(root))
+        parts.append(f"<{tag}>" + "".join(data_array(k, v) for k, v in data.items())
+                     + f"</{tag}>")
+    parts += ["<Points>", data_array("Points", np.asarray(block.points, float)), "</Points>",
+              "<Cells>", data_array("connectivity", cells.ravel()),
+              data_array("offsets", cells.shape[1] * np.arange(1, len(cells) + 1,
+                                                              dtype=np.int64)),
+              data_array("types", np.full(len(cells), block.cell_type, dtype=np.uint8)),
+              "</Cells></Piece></UnstructuredGrid></VTKFile>\n"]
+    return atomic_write(path, "".join(parts))
 
 
 def _b64_chars(nbytes):
