@@ -63,7 +63,8 @@ Field data (every block)
 Arrays are inline zlib-compressed base64 (``format="binary"``, ``UInt64`` headers), which VTK,
 ParaView and meshio read. Files are written to a temporary name and renamed, so an interrupted
 run never leaves a half-written file, and the ``.pvd`` of an animation is rewritten after every
-frame, so it always lists exactly the frames written.
+frame, so it always lists exactly the frames written (inside a results folder, itself written
+atomically, it is written once at the end).
 
 Here: the ``.pvd`` collections, states, animations and :func:`read_frame`; the blocks' arrays
 are built in :mod:`der.output.vtk_blocks`, the ``.vtu`` files written and parsed in
@@ -148,10 +149,10 @@ def write_state(folder, name, frame: RingFrame, strip=True) -> Path:
 class AnimationWriter:
     """Writes the frames of an animation and keeps its ``.pvd`` (module docstring: Files).
 
-    The ``.pvd`` is rewritten (atomically) after every frame, so an interrupted run leaves a
-    valid collection listing exactly the frames written. Frame times must increase strictly
-    (:meth:`add` raises ValueError and writes nothing otherwise). Use as a context manager or
-    call :meth:`close`.
+    The ``.pvd`` is rewritten (atomically) after every frame (unless ``live`` is off), so an
+    interrupted run leaves a valid collection listing exactly the frames written. Frame times
+    must increase strictly (:meth:`add` raises ValueError and writes nothing otherwise). Use as
+    a context manager or call :meth:`close`.
 
     Parameters
     ----------
@@ -162,12 +163,16 @@ class AnimationWriter:
         ``<name>_frames/``.
     strip : bool
         also write the strip block of every frame.
+    live : bool
+        rewrite the ``.pvd`` after every frame (default); False: only at :meth:`close`, for a
+        folder that is itself written atomically (a results folder).
     """
 
-    def __init__(self, folder, name="animation", strip=True):
+    def __init__(self, folder, name="animation", strip=True, live=True):
         self.folder = Path(folder)
         self.name = name
         self.strip = strip
+        self.live = live
         self.frames_dir = "frames" if name == "animation" else f"{name}_frames"
         self.path = self.folder / f"{name}.pvd"
         self.entries = []                     # (time, part, block name, relative file)
@@ -178,7 +183,8 @@ class AnimationWriter:
         (self.folder / self.frames_dir).mkdir(parents=True, exist_ok=True)
 
     def add(self, frame: RingFrame) -> Path:
-        """Write the next frame and rewrite the ``.pvd``; returns the frame's centreline file."""
+        """Write the next frame (and, ``live``, rewrite the ``.pvd``); returns the frame's
+        centreline file."""
         if self.closed:
             raise RuntimeError(f"AnimationWriter for {self.path} is closed")
         _check_time(frame.time, self.last_time)
@@ -189,7 +195,8 @@ class AnimationWriter:
             self._lines.append(_pvd_line(*self.entries[-1]))
         self.n_frames += 1
         self.last_time = frame.time
-        _write_pvd_lines(self.path, self._lines)
+        if self.live:
+            _write_pvd_lines(self.path, self._lines)
         return parts[0][1]
 
     def __len__(self):

@@ -45,7 +45,8 @@ def write_animation(out, scene, ring, model, frames, name, loaded_edges=(), mode
     from der.output.frames import frame_from_state
     from der.output.vtk import AnimationWriter
 
-    with AnimationWriter(out.path, name=name, strip=scene.output.strip) as w:
+    # the results folder is written atomically: the .pvd once, at the end
+    with AnimationWriter(out.path, name=name, strip=scene.output.strip, live=False) as w:
         for time, state, fields, *extra in frames:
             m = model if model_at is None else model_at(fields)
             fr = frame_from_state(ring, m, state, time, scene.section, fields=fields,
