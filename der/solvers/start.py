@@ -118,37 +118,52 @@ def prolong(coarse_ring, coarse_state, ring) -> RodState:
     the one-sided ones: :func:`_node_tangents`), material director d1 interpolated
     linearly between coarse edge midpoints (never across a joint), reference twists taken on
     the branch nearest the rest twist."""
-    sc = np.concatenate([[0.0], np.cumsum(coarse_ring.lbar)])  # coarse node arclength, closed
+    c = _Coarse(coarse_ring, coarse_state)
     sf = np.concatenate([[0.0], np.cumsum(ring.lbar)[:-1]])
-    sf *= sc[-1] / (sf[-1] + ring.lbar[-1])
-    xc = coarse_state.x
-    nc = len(xc)
-    tl, tr = _node_tangents(coarse_state, coarse_ring.joints, junctions(coarse_ring))
-    j = np.clip(np.searchsorted(sc, sf, side="right") - 1, 0, nc - 1)
-    h = coarse_ring.lbar[j]
-    u = ((sf - sc[j]) / h)[:, None]
-    jn = (j + 1) % nc
-    chord = np.linalg.norm(xc[jn] - xc[j], axis=1)[:, None]
-    h00, h10 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u
-    h01, h11 = -2 * u**3 + 3 * u**2, u**3 - u**2
-    x = h00 * xc[j] + h10 * chord * tr[j] + h01 * xc[jn] + h11 * chord * tl[jn]
-    x = _with_rest_lengths(x, ring.lbar)
-    # d1 at fine edge midpoints from coarse edge midpoints
-    d1c, _, _, _ = coarse_state.directors()
-    mc = 0.5 * (sc[:-1] + sc[1:])
-    mf = sf + 0.5 * ring.lbar * sc[-1] / (sf[-1] + ring.lbar[-1])
-    k = np.searchsorted(mc, mf) - 1  # coarse midpoints k and k + 1 bracket the fine one
-    a, b = k % nc, (k + 1) % nc
-    period = sc[-1]
-    w = ((mf - mc[a]) % period) / ((mc[b] - mc[a]) % period)
-    joint = np.zeros(nc, bool)
-    joint[coarse_ring.joints] = True
-    d1 = (1 - w)[:, None] * d1c[a] + w[:, None] * d1c[b]
-    across = joint[b]  # a joint at node b separates coarse edges a and b: extrapolate on the
-    after = ((mf - sc[b]) % period) < 0.5 * period  # fine edge's side, from its coarse edge
-    i = np.flatnonzero(across)
-    d1[i] = _extrapolated(d1c, mc, mf[i], a[i], b[i], after[i], joint, period)
+    sf *= c.length / (sf[-1] + ring.lbar[-1])
+    x = _with_rest_lengths(c.positions(sf), ring.lbar)
+    d1 = c.director(sf + 0.5 * ring.lbar * c.length / (sf[-1] + ring.lbar[-1]))
     return RodState.from_positions(x, d1, mref_guess=ring.mbar.copy())
+
+
+class _Coarse:
+    """A coarse state read as a curve of its ring's rest arclength: positions by cubic Hermite
+    interpolation on each coarse edge, the material director d1 linear between coarse edge
+    midpoints and, between a joint and the nearest midpoint, extrapolated from that side."""
+
+    def __init__(self, ring, state):
+        self.ring, self.state = ring, state
+        self.sc = np.concatenate([[0.0], np.cumsum(ring.lbar)])  # node arclength, closed
+        self.length = self.sc[-1]
+        self.tl, self.tr = _node_tangents(state, ring.joints, junctions(ring))
+        self.d1 = state.directors()[0]
+        self.joint = np.zeros(state.n, bool)
+        self.joint[ring.joints] = True
+
+    def positions(self, s):
+        """(len(s), 3) positions at arclengths ``s`` in [0, length)."""
+        xc, sc, nc = self.state.x, self.sc, self.state.n
+        j = np.clip(np.searchsorted(sc, s, side="right") - 1, 0, nc - 1)
+        u = ((s - sc[j]) / self.ring.lbar[j])[:, None]
+        jn = (j + 1) % nc
+        chord = np.linalg.norm(xc[jn] - xc[j], axis=1)[:, None]
+        h00, h10 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u
+        h01, h11 = -2 * u**3 + 3 * u**2, u**3 - u**2
+        return h00 * xc[j] + h10 * chord * self.tr[j] + h01 * xc[jn] + h11 * chord * self.tl[jn]
+
+    def director(self, mf):
+        """(len(mf), 3) d1 at arclengths ``mf`` (not unit, not normal to any tangent)."""
+        sc, nc, d1c, period = self.sc, self.state.n, self.d1, self.length
+        mc = 0.5 * (sc[:-1] + sc[1:])
+        k = np.searchsorted(mc, mf) - 1  # coarse midpoints k and k + 1 bracket the fine one
+        a, b = k % nc, (k + 1) % nc
+        w = ((mf - mc[a]) % period) / ((mc[b] - mc[a]) % period)
+        d1 = (1 - w)[:, None] * d1c[a] + w[:, None] * d1c[b]
+        across = self.joint[b]  # a joint at node b separates coarse edges a and b: extrapolate
+        after = ((mf - sc[b]) % period) < 0.5 * period  # on the fine edge's side
+        i = np.flatnonzero(across)
+        d1[i] = _extrapolated(d1c, mc, mf[i], a[i], b[i], after[i], self.joint, period)
+        return d1
 
 
 def _extrapolated(d1c, mc, mf, a, b, after, joint, period):
