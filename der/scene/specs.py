@@ -70,6 +70,7 @@ class RelaxSpec:
     start: str           # "perturbed" | "eigenvector" | "file"
     multilevel: bool     # relax on coarser meshes first (der.solvers.multilevel.relax_scene)
     state_file: str | None = None  # with start = "file": a saved state (.npz), absolute path
+    coarse_corners: str = "rounded"  # rounded corners' coarse levels: "rounded" | "rigid"
 
 
 @dataclass(frozen=True)

@@ -53,7 +53,14 @@ def relax_scene(scene, ring=None, model=None, start=None):
     ``relax.multilevel`` (the default), Newton runs first on the coarser meshes of
     :func:`coarse_levels`, from the perturbed flat ring of the coarsest; each level's
     equilibrium, interpolated (:func:`der.solvers.start.prolong`), starts the next, and the
-    scene's own mesh ends it, so the answer is always the full model's. If the last level does
+    scene's own mesh ends it, so the answer is always the full model's. A rounded-corner ring
+    with ``relax.coarse_corners = "rigid"`` runs its coarse levels as the same polygon with
+    rigid joints (no short stiff corner edges there: the rounded square's coarse level at 12
+    nodes per edge takes 14 Newton iterations instead of 26), and the last of them is
+    interpolated onto the rounded corners by :func:`der.solvers.start.prolong_rounded`. That
+    can end in another stable state of a multistable ring, as another seed can:
+    square-I-reference at 100/20 nodes ends in its state 5.293056 (the one seeds 1 and 2 reach)
+    instead of 5.303724. If the last level does
     not converge from the interpolated start, the relaxation is redone from the flat ring.
     ``result.levels`` lists every level run (nodes per edge, iterations, energy, seconds).
 
@@ -85,6 +92,7 @@ def relax_scene(scene, ring=None, model=None, start=None):
     for m, mc in levels:
         sc = scene.with_values(_coarse_values(scene, m, mc),
                                check_mesh=False)  # coarser on purpose: it only starts the next
+
         rc, mod = build(sc)
         if prev is None:
             r = relax(mod, start_state(sc, rc, mod), tol=ctol, max_iter=spec.max_iter)
@@ -147,10 +155,13 @@ def _load_kernels(ring, model):
 
 
 def _coarse_values(scene, m, mc):
-    """The keys a coarse level sets: its mesh, and with contact a thickness larger by the
-    activation distance, so that the interpolated state starts the next level with every gap
-    positive (interpolation moves the nodes off the coarse polyline by more than the gap)."""
+    """The keys a coarse level sets: its mesh; rigid joints for a rounded-corner ring with
+    ``relax.coarse_corners = "rigid"``; and with contact a thickness larger by the activation
+    distance, so that the interpolated state starts the next level with every gap positive
+    (interpolation moves the nodes off the coarse polyline by more than the gap)."""
     values = {"mesh.nodes_per_edge": m, "mesh.nodes_per_corner": mc}
+    if scene.ring.corners == "rounded" and scene.relax.coarse_corners == "rigid":
+        values["ring.corners"] = "rigid"
     c = scene.contact
     if c is not None:
         values.update({"contact.thickness": c.thickness + c.activation,
@@ -164,8 +175,10 @@ def _level(m, r):
 
 
 def _prolonged(prev, ring):
-    from der.solvers.start import prolong
+    from der.solvers.start import prolong, prolong_rounded
 
+    if len(prev[0].joints) and not len(ring.joints):
+        return prolong_rounded(prev[0], prev[1], ring)
     return prolong(prev[0], prev[1], ring)
 
 

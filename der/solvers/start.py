@@ -166,6 +166,70 @@ class _Coarse:
         return d1
 
 
+def prolong_rounded(coarse_ring, coarse_state, ring) -> RodState:
+    """A state of the rounded-corner ``ring`` from ``coarse_state`` of ``coarse_ring``, the same
+    polygon with rigid joints on a coarser mesh. The straight parts sample the coarse sides by
+    rest arclength (:class:`_Coarse`; each starts and ends the corner's tangent length
+    ``r tan(pi / n)`` from its joints). Each corner arc keeps its flat-state shape, turned
+    rigidly by the joint's rotation (:func:`_joint_rotation`), chained edge by edge from the
+    straight part's end before it, the gap to the straight part's start after it spread along
+    the arc in proportion to arclength; its directors are the flat ones turned likewise."""
+    c = _Coarse(coarse_ring, coarse_state)
+    n, M = ring.sides, ring.edges_per_side
+    Mc = (ring.n_nodes - n * M) // n  # edges per corner
+    side = c.sc[coarse_ring.side_start]  # the coarse joints' rest arclengths
+    straight = np.array([ring.lbar[i:i + M].sum() for i in ring.side_start])
+    a = 0.5 * (np.diff(np.append(side, c.length)) - straight)  # the corners' tangent lengths
+    s = (side + a)[:, None] + np.arange(M + 1)[None, :] * (straight / M)[:, None]
+    xs = c.positions(s.ravel() % c.length).reshape(n, M + 1, 3)
+    ds = c.director((0.5 * (s[:, :-1] + s[:, 1:])).ravel()).reshape(n, M, 3)
+    t0 = np.roll(ring.x0, -1, axis=0) - ring.x0
+    t0 /= np.linalg.norm(t0, axis=1)[:, None]
+    x, d1 = np.empty((ring.n_nodes, 3)), np.empty((ring.n_nodes, 3))
+    for k in range(n):
+        i0, kn = ring.side_start[k], (k + 1) % n
+        x[i0:i0 + M + 1], d1[i0:i0 + M] = xs[k], ds[k]
+        arc = np.arange(i0 + M, i0 + M + Mc)  # the corner's edges (at joint kn)
+        R = _joint_rotation(c, coarse_ring.side_start[kn], side[kn],
+                            (arc[0] - 1, ring.side_start[kn]), ring, t0)
+        chain = xs[k, M] + np.vstack([np.zeros(3), np.cumsum(
+            ring.lbar[arc][:, None] * (t0[arc] @ R.T), axis=0)])
+        w = np.concatenate([[0.0], np.cumsum(ring.lbar[arc])]) / ring.lbar[arc].sum()
+        x[arc] = (chain + w[:, None] * (xs[kn, 0] - chain[-1]))[:-1]
+        d1[arc] = ring.d1_0[arc] @ R.T
+    x = _with_rest_lengths(x, ring.lbar)
+    return RodState.from_positions(x, d1, mref_guess=ring.mbar.copy())
+
+
+def _joint_rotation(c, J, sj, edges, ring, t0):
+    """The rotation from the flat ring's frame to the coarse state's at coarse joint node ``J``
+    (rest arclength ``sj``): halfway between the incoming side's end frame and the outgoing
+    side's, each the end tangent of :func:`_node_tangents` with d1 extrapolated to the joint
+    (:class:`_Coarse`) made normal to it. ``edges``: the fine ring's straight edges beside the
+    corner (their flat frames are the flat frames at the joint). Halfway, because the rigid
+    joint's residual turn (0.026 rad in plane on square-I at 12 nodes per edge) belongs to the
+    sides beside it, not to the stiff arc: spread along the arc, it put 2.5 of the prolonged
+    state's excess energy of 3 into the corners."""
+    from der.kernels.reference import rotation_matrices
+
+    eps = 1e-9 * c.length
+    frames = []
+    for T, s, e in ((c.tl[J], sj - eps, edges[0]), (c.tr[J], sj + eps, edges[1])):
+        d = c.director(np.array([s % c.length]))[0]
+        d = d - (d @ T) * T
+        d /= np.linalg.norm(d)
+        F = np.column_stack([d, np.cross(T, d), T])
+        F0 = np.column_stack([ring.d1_0[e], np.cross(t0[e], ring.d1_0[e]), t0[e]])
+        frames.append(F @ F0.T)
+    Rin, Rout = frames
+    D = Rin.T @ Rout
+    v = 0.5 * np.array([D[2, 1] - D[1, 2], D[0, 2] - D[2, 0], D[1, 0] - D[0, 1]])
+    sn = np.linalg.norm(v)
+    th = np.arctan2(sn, 0.5 * (np.trace(D) - 1.0))
+    w = v * (th / sn if sn > 1e-300 else 1.0)
+    return Rin @ rotation_matrices(0.5 * w[None, :])[0]
+
+
 def _extrapolated(d1c, mc, mf, a, b, after, joint, period):
     """d1 at fine edge midpoints ``mf`` between the coarse midpoint of edge ``a`` and a joint
     (``after`` False) or between the joint and coarse edge ``b``'s midpoint (True): linear in
