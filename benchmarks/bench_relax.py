@@ -1,8 +1,17 @@
 """Benchmark: relaxation of the type-I square (scenes/square-I.toml, kappa_n L/2pi = 0.5, rigid
-joints) from the perturbed flat ring, as ``der run`` does, at increasing mesh sizes.
+joints) from the perturbed flat ring, as ``der run`` does, at increasing mesh sizes; and the
+same ring with rounded corners against rigid joints.
 
     python benchmarks/bench_relax.py                 # full table, cold runs, profile at 50
     python benchmarks/bench_relax.py --cold first --meshes 25 50 100
+    python benchmarks/bench_relax.py --corners-only --repeat 7   # rounded corners only
+
+Rounded corners (``--corners-only``, or after the mesh table): square-I at 50 nodes per edge
+with rigid joints, with rounded corners (r = 2 mm, 8 nodes per corner) and with rounded
+corners relaxed on rigid-joint coarse levels (``relax.coarse_corners = "rigid"``), at
+kappa_n L/2pi = 0.5 and 1.0, and the other rounded rings of issue 16 (square-I-reference at
+its own mesh and at 50/8, hexagon-I, square-II): Newton iterations per level and warm wall
+time, the variants run in turn, best of ``--repeat`` rounds.
 
 Columns: nodes per edge, total nodes N, Newton iterations, status, U L/GJ, |U - U_finest|,
 warm wall time of ``relax_scene`` (numba compiled, best of ``--repeat``), cold wall time (a fresh
@@ -58,6 +67,54 @@ def warm(npe, repeat):
     return ring.n_nodes, best, r
 
 
+ROUNDED = ['ring.corners="rounded"', "ring.corner_radius=0.002"]
+CORNER_CASES = (  # (label, scene file, overrides); the rounded scenes' own corners kept
+    ("square-I 0.5", "square-I.toml", []),
+    ("square-I 1.0", "square-I.toml", ["curvature.out_of_plane=1.0"]),
+    ("square-I-reference 100/20", "square-I-reference.toml", []),
+    ("square-I-reference 50/8", "square-I-reference.toml",
+     ["mesh.nodes_per_edge=50", "mesh.nodes_per_corner=8"]),
+    ("hexagon-I", "hexagon-I.toml", []),
+    ("square-II", "square-II.toml", []),
+)
+
+
+def corner_variants(name, over):
+    """(variant, scene) of a case: rigid joints, rounded corners, rounded corners on
+    rigid-joint coarse levels."""
+    from der.scene import load_scene
+
+    f = ROOT / "scenes" / name
+    rounded = over if load_scene(f).ring.corners == "rounded" else ROUNDED + over
+    return [("rigid joints", load_scene(f, over + ['ring.corners="rigid"'])),
+            ("rounded", load_scene(f, rounded)),
+            ("rounded, rigid coarse", load_scene(f, rounded + [
+                'relax.coarse_corners="rigid"']))]
+
+
+def corners(repeat):
+    """The rounded-corner table: every variant of a case run in turn, best of ``repeat``."""
+    from der.solvers.multilevel import relax_scene
+
+    print(f"\nrounded corners (r = 2 mm) against rigid joints, warm, best of {repeat} "
+          f"rounds (variants in turn)\n")
+    print(f"{'case':>26} {'variant':>22} {'levels':>12} {'U L/GJ':>12} {'warm ms':>8} "
+          f"{'(levels ms)':>14}")
+    for label, name, over in CORNER_CASES:
+        variants = corner_variants(name, over)
+        best = [np.inf] * len(variants)
+        res = [relax_scene(sc)[2] for _, sc in variants]  # warm-up at this mesh
+        for _ in range(repeat):
+            for i, (_, sc) in enumerate(variants):
+                t = time.perf_counter()
+                res[i] = relax_scene(sc)[2]
+                best[i] = min(best[i], time.perf_counter() - t)
+        for (v, _), r, t in zip(variants, res, best):
+            lv = " + ".join(str(lev["iterations"]) for lev in r.levels)
+            ms = " + ".join(f"{1e3 * lev['wall_time_s']:.1f}" for lev in r.levels)
+            print(f"{label:>26} {v:>22} {lv:>12} {r.energy:12.8f} {1e3 * t:8.1f} {ms:>14}")
+
+
 def cold(npe):
     """Wall time of a fresh interpreter with an empty numba cache (inner and outer)."""
     with tempfile.TemporaryDirectory() as cache:
@@ -90,7 +147,11 @@ def main(argv=None):
                    help="cold runs for every mesh, only the 50-node one (or the first), or none")
     p.add_argument("--repeat", type=int, default=3, help="warm repetitions (best is reported)")
     p.add_argument("--no-profile", action="store_true")
+    p.add_argument("--no-corners", action="store_true", help="skip the rounded-corner table")
+    p.add_argument("--corners-only", action="store_true", help="only the rounded-corner table")
     a = p.parse_args(argv)
+    if a.corners_only:
+        return corners(a.repeat)
 
     from der.solvers.multilevel import relax_scene
 
@@ -119,6 +180,8 @@ def main(argv=None):
         print(f"\nlog-log slope: time vs N {np.polyfit(np.log(N), np.log(T), 1)[0]:.2f}, "
               f"iterations vs N {np.polyfit(np.log(N), np.log(I), 1)[0]:.2f}, "
               f"time per iteration vs N {np.polyfit(np.log(N), np.log(T / I), 1)[0]:.2f}")
+    if not a.no_corners:
+        corners(a.repeat)
     if not a.no_profile:
         print(f"\ncProfile, 5 warm relaxations at {cold_mesh} nodes per edge (by own time):\n")
         print(profile(cold_mesh))

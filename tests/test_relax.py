@@ -260,6 +260,54 @@ def test_prolongation_keeps_rest_lengths_and_the_shape(build):
     assert model.energy(s) < 2 * r.energy
 
 
+ROUNDED = ('ring.corners="rounded"', "ring.corner_radius=0.002")
+
+
+def test_rounded_prolongation_from_rigid_joints(build):
+    """The rigid-joint square-I at 12 nodes per edge, relaxed, carried onto the rounded square
+    at 50/8 (start.prolong_rounded): rest edge lengths exactly, every corner arc near its flat
+    shape (its vertices' in-plane curvature within 2 % of rest; measured 1.2 %, the gap to the
+    next straight part spread along the arc), energy within 1.25 x of the rounded
+    equilibrium (measured 6.34 against 5.318), and Newton from there reaches that equilibrium
+    in few iterations (6)."""
+    from der.solvers.start import prolong_rounded
+
+    _, ring_c, model_c = build("square-I", "mesh.nodes_per_edge=12")
+    rc = relax(model_c, flat_state(ring_c).moved(perturbation(ring_c.n_nodes)), tol=1e-4)
+    _, ring, model = build("square-I", *ROUNDED)
+    s = prolong_rounded(ring_c, rc.state, ring)
+    le = np.linalg.norm(np.roll(s.x, -1, axis=0) - s.x, axis=1)
+    assert np.abs(le / ring.lbar - 1).max() < 1e-10
+    corner = ring.edge_label >= ring.sides
+    inner = corner & np.roll(corner, 1)  # vertices between two corner edges
+    k1 = model.strains(s).kappa[:, 0]
+    assert np.abs(k1[inner] / ring.kbar[inner, 0] - 1).max() < 0.02
+    r = relax(model, s, tol=1e-8, homotopy=())
+    assert r.converged and r.iterations <= 9, (r.iterations, r.message)
+    assert model.energy(s) < 1.25 * r.energy
+    assert r.energy == pytest.approx(5.3176727867, rel=1e-9)
+
+
+@pytest.mark.parametrize("over", [(), ("curvature.out_of_plane=1.0",)])
+def test_rigid_coarse_levels_reach_the_rounded_state(build, over):
+    """relax.coarse_corners = "rigid": the rounded square (50/8) relaxed on a rigid-joint coarse
+    level reaches the state the rounded coarse level reaches, to round-off (energy, positions
+    after alignment, index), in fewer coarse iterations (measured 14 against 26, 18 against
+    63)."""
+    from der.analysis.identity import shape_distance
+
+    out = []
+    for v in ("rounded", "rigid"):
+        scene, ring, model = build("square-I", *ROUNDED, *over, f'relax.coarse_corners="{v}"')
+        _, _, r = relax_scene(scene, ring, model)
+        assert r.converged, r.message
+        out.append((r, stability(model, r.state, n_eigs=2).index))
+    (a, ia), (b, ib) = out
+    assert b.energy == pytest.approx(a.energy, rel=1e-10, abs=1e-14)
+    assert shape_distance(a.state.x, b.state.x) < 1e-9 and ia == ib == 0
+    assert b.levels[0]["iterations"] < a.levels[0]["iterations"]
+
+
 def test_shift_search_from_a_hint_finds_the_same_shift(build):
     """newton.factor with a hint (where the search starts) returns the same shift, index and
     factor as the search from tau_rel, on the indefinite Hessian of the flat ring and of a
