@@ -537,11 +537,39 @@ def test_an_event_whose_refinement_never_solves_is_marked_unrefined():
     from der.solvers.continuation.events import _regula_falsi
 
     far = object()
-    sig, pt, unrefined = _regula_falsi(lambda s: (None, None), -1.0, 1.0, 1.0, far, 12, 1e-5)
-    assert pt is far and sig == 1.0 and unrefined
-    sig, pt, unrefined = _regula_falsi(lambda s: (("pt", s), s - 0.3), -0.3, 0.7, 1.0, far, 12,
-                                       1e-5)
-    assert not unrefined and pt == ("pt", pytest.approx(0.3, abs=1e-5))
+    sig, pt, unrefined, bracket = _regula_falsi(lambda s: (None, None), -1.0, 1.0, 1.0, far, 12,
+                                                1e-5)
+    assert pt is far and sig == 1.0 and unrefined and bracket is None
+    sig, pt, unrefined, bracket = _regula_falsi(lambda s: (("pt", s), s - 0.3), -0.3, 0.7, 1.0,
+                                                far, 12, 1e-5)
+    assert not unrefined and pt == ("pt", pytest.approx(0.3, abs=1e-5)) and bracket is None
+
+
+def test_an_event_whose_correctors_fail_round_the_zero_gets_the_secant_estimate():
+    """As beside a branch point, where the bordered matrix is singular: trials within 0.015
+    of the zero fail. The iteration ends with a bracket wider than its tolerance, the event point
+    is the nearer end (up to the width off), and the secant between the ends gives the zero
+    of a linear monitor exactly, with the bracket's parameter interval."""
+    from types import SimpleNamespace
+
+    from der.solvers.continuation.events import _put_estimate, _regula_falsi
+
+    def point(s):
+        return SimpleNamespace(lam=1.0 + 2.0 * s, energy=5.0 - s)
+
+    def at(s):
+        return (None, None) if abs(s - 0.3) < 0.015 else (point(s), s - 0.3)
+
+    far = point(1.0)
+    sig, pt, unrefined, bracket = _regula_falsi(at, -0.3, 0.7, 1.0, far, 12, 1e-5)
+    assert not unrefined and bracket is not None
+    (lo, plo, _), (hi, phi, _) = bracket
+    assert lo <= 0.285 and hi >= 0.315
+    assert abs(sig - 0.3) >= 0.015
+    _put_estimate(pt, point(0.0), bracket)
+    assert pt.event_lam == pytest.approx(1.6, abs=1e-12)
+    assert pt.event_energy == pytest.approx(4.7, abs=1e-12)
+    assert pt.event_bracket == pytest.approx((1.0 + 2.0 * lo, 1.0 + 2.0 * hi))
 
 
 def test_split_degenerate_pair_is_refined_through_the_fallback_retraction():

@@ -28,11 +28,15 @@ class Event:
     kind: str               # "fold" | "branch"; with contact "contact" (the first point with
     #                         a pair within the barrier's reach d + dhat) | "self_contact" (the
     #                         first below (1 - 1e-3) d: the rods pass through each other)
-    param: float
+    param: float            # the event point's; with ``bracket``, the monitor's zero by the
+    #                         secant between the two equilibria that bracket it last
     energy_UL_GJ: float
     energy_J: float
     branch: int             # 0 the main path, k the k-th followed branch
     refined: bool = True    # False: kept at its step's end, the refinement's correctors failing
+    bracket: tuple | None = None  # (lo, hi): the parameter of those two equilibria, when the
+    #                               refinement ended with its correctors failing round the zero
+    #                               (at a branch point, where the bordered matrix is singular)
 
 
 @dataclass(repr=False)
@@ -146,10 +150,8 @@ def compute(scene, progress=None, param=None, start=None, stop=None) -> Path:
     finally:
         bar.close()
     main = results[0]
-    events = [Event(p.event, float(p.lam), float(p.energy),
-                    float(p.energy) * parameter.energy_scale(p.lam), p.branch,
-                    not p.unrefined)
-              for r in results for p in r.points if p.event in ("fold", "branch")]
+    events = [_event(p, parameter) for r in results for p in r.points
+              if p.event in ("fold", "branch")]
     loose = [e for e in events if not e.refined]
     if loose:
         warn(f"{scene.name}: {len(loose)} event(s) located only to their step, the refinement's "
@@ -195,6 +197,20 @@ def contact_along(model, results, energy_scale):
     return out, events
 
 
+def _event(p, parameter):
+    """The :class:`Event` of the path point ``p``: at its secant estimate when it has one."""
+    lam = p.lam if p.event_lam is None else p.event_lam
+    energy = float(p.energy if p.event_energy is None else p.event_energy)
+    return Event(p.event, float(lam), energy, energy * parameter.energy_scale(lam), p.branch,
+                 not p.unrefined, p.event_bracket)
+
+
+def _event_entry(e):
+    return {"param": e.param, "U_L_GJ": e.energy_UL_GJ, "energy_J": e.energy_J,
+            "branch": e.branch, "refined": e.refined,
+            "bracket": None if e.bracket is None else list(e.bracket)}
+
+
 def summary_entries(path) -> dict:
     results = path.segments
     main = results[0]
@@ -206,11 +222,8 @@ def summary_entries(path) -> dict:
         "path_newton_iterations": path.newton_iterations,
         "path_wall_time_s": sum(r.wall_time_s for r in results),
         "branches_followed": len(results) - 1,
-        "folds": [{"param": e.param, "U_L_GJ": e.energy_UL_GJ, "energy_J": e.energy_J,
-                   "branch": e.branch, "refined": e.refined} for e in path.folds],
-        "branch_points": [{"param": e.param, "U_L_GJ": e.energy_UL_GJ, "energy_J": e.energy_J,
-                           "branch": e.branch, "refined": e.refined}
-                          for e in path.branch_points],
+        "folds": [_event_entry(e) for e in path.folds],
+        "branch_points": [_event_entry(e) for e in path.branch_points],
         "branch_status": [{"branch": i + 1, "status": r.status, "message": r.message}
                           for i, r in enumerate(results[1:])],
     }

@@ -129,19 +129,41 @@ def refine(cont, a, tq, tl, ds, f, kind, iters=12, xtol=1e-5, b=None):
     ptb, fhi = at(ds) if b is None else (dataclasses.replace(b), f(b))
     if ptb is None or flo is None or fhi is None or flo * fhi > 0:
         return None
-    best_sig, best, unrefined = _regula_falsi(at, flo, fhi, ds, ptb, iters, xtol)
+    best_sig, best, unrefined, bracket = _regula_falsi(at, flo, fhi, ds, ptb, iters, xtol)
     if kind == "fold" and cont.stability_fn is not None:
         cont.add_stability(best)
     best.event, best.unrefined = kind, unrefined
+    if bracket is not None:
+        _put_estimate(best, a, bracket)
     return best_sig, best
+
+
+def _put_estimate(best, a, bracket):
+    """For an event whose refinement ended with its correctors failing round the zero: the
+    parameter and energy there by the secant between the bracket's last two solved points
+    (``a`` for its start), and the parameter interval between them
+    (:attr:`PathPoint.event_bracket`). Near a branch point the bordered matrix is singular
+    and the corrector fails within ~1e-4 (arclength) of it, so the iteration can end with a
+    bracket that wide; its ends are equilibria, and the zero between them is located by the
+    secant to second order in the bracket's width (the nearer end, the event's point, is off
+    by up to the width)."""
+    (_, plo, flo), (_, phi, fhi) = bracket
+    plo = a if plo is None else plo
+    w = flo / (flo - fhi) if flo != fhi else 0.5
+    w = min(max(w, 0.0), 1.0)
+    best.event_lam = float(plo.lam + w * (phi.lam - plo.lam))
+    best.event_energy = float(plo.energy + w * (phi.energy - plo.energy))
+    best.event_bracket = (float(min(plo.lam, phi.lam)), float(max(plo.lam, phi.lam)))
 
 
 def _regula_falsi(at, flo, fhi, hi, ptb, iters, xtol):
     """The Illinois iteration on [0, hi] from the monitor's values ``flo``, ``fhi`` at its ends
     (``ptb`` the point at ``hi``). Returns (arclength, point) of the bracket's end nearer the
-    zero (never the start itself, which is on the path), and whether the iteration ended
-    because its correctors failed with no trial solved (the event is then the far end, located
-    only to the step)."""
+    zero (never the start itself, which is on the path), whether the iteration ended because
+    its correctors failed with no trial solved (the event is then the far end, located only to
+    the step), and, when it ended because its correctors failed after some trial solved, the
+    bracket's ends ((arclength, point or None for the start, monitor value), the lower end
+    first), else None."""
     lo = 0.0
     ends = {"hi": (hi, ptb, abs(fhi)), "lo": None}
     raw = {"lo": flo, "hi": fhi}  # the monitor's values at the bracket's ends
@@ -178,4 +200,7 @@ def _regula_falsi(at, flo, fhi, hi, ptb, iters, xtol):
         if hi - lo < xtol or abs(fm) <= xtol * slope:
             break
     best_sig, best, _ = min((e for e in ends.values() if e is not None), key=lambda e: e[2])
-    return best_sig, best, failed > 2 and not solved
+    cut = failed > 2 and solved and hi - lo >= xtol  # ended by failures, not by its tests
+    bracket = ((lo, None if ends["lo"] is None else ends["lo"][1], raw["lo"]),
+               (hi, ends["hi"][1], raw["hi"])) if cut else None
+    return best_sig, best, failed > 2 and not solved, bracket

@@ -26,6 +26,11 @@ class PathPoint:
     turning: bool = False               # a branch point where t_lam changes sign
     unrefined: bool = False             # an event kept at its step's end: the refinement's
     #                                     correctors failed beside it (located to the step only)
+    event_lam: float | None = None      # an event whose refinement ended with its correctors
+    #                                     failing round the zero: the parameter at the zero
+    event_energy: float | None = None   # ... and the energy there (secant between the bracket's
+    #                                     ends, events._put_estimate; this point is the nearer)
+    event_bracket: tuple | None = None  # ... and the parameter interval of those two ends
 
     @property
     def param(self):
