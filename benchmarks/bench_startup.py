@@ -17,12 +17,12 @@ warm-up run of each so that the numba cache and the OS file cache are warm):
 best and median wall times and the ratios against the issue's targets: ``der check`` within
 1.5x of ``import numpy``, ``der run`` within 1.3x of the numpy+scipy+numba import.
 
-The fourth and fifth lines are the floor of any command that calls a numba kernel: ``import numba`` (and
-numpy) and the first call of a one-loop ``@njit(cache=True)`` function whose cache is warm
-(written to the temporary folder), without scipy. That first call sets up numba's typing and
-target registries (``numba.core.cpu`` ``load_additional_registries``, ``typing.context``
-``install_registry``), whatever the kernel. That cost (the fifth line less the fourth) added to
-the numpy+scipy+numba import bounds ``der run``'s ratio from below.
+The fourth and fifth lines are the floor of any command that calls a numba kernel: ``import
+numba`` (and numpy) and the first call of a one-loop ``@njit(cache=True)`` function whose cache
+is warm (written to the temporary folder), without scipy. That first call sets up numba's
+typing and target registries (``numba.core.cpu`` ``load_additional_registries``,
+``typing.context`` ``install_registry``), whatever the kernel. That cost (the fifth line less
+the fourth) added to the numpy+scipy+numba import bounds ``der run``'s ratio from below.
 
 Then the run's time split: from the fastest run's ``summary.json`` (``relax_wall_time_s``, the
 multigrid levels, ``wall_time_s`` of the studies), and from ``python -X importtime`` of the same
