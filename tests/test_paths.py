@@ -560,3 +560,22 @@ def test_split_degenerate_pair_is_refined_through_the_fallback_retraction():
     pair = [p for p in main.points if p.event == "branch" and 0.13 < p.lam < 0.16]
     assert len(pair) == 2 and not any(p.unrefined for p in pair)
     assert sorted(p.lam for p in pair) == pytest.approx([0.14123, 0.14494], abs=2e-4)
+
+
+def test_the_path_line_names_a_followed_branch_that_stopped():
+    """der path's line: the main path's status, and each followed branch that neither
+    completed nor returned, with where it stopped (the study's status is the main path's)."""
+    from types import SimpleNamespace
+
+    def seg(status, lam):
+        return SimpleNamespace(status=status, message="", points=[SimpleNamespace(lam=lam)],
+                               wall_time_s=0.0)
+
+    path = SimpleNamespace(scene=SimpleNamespace(name="sq"), param="curvature.out_of_plane",
+                           segments=[seg("completed", 1.2), seg("step_too_small", 1.0933),
+                                     seg("returned", 0.4)], points=[], folds=[],
+                           branch_points=[])
+    text = path_study.line(path)
+    assert "path completed" in text and "2 branches followed" in text
+    assert "branch 1 step_too_small at curvature.out_of_plane = 1.0933" in text
+    assert "branch 2" not in text

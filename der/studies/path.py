@@ -261,8 +261,14 @@ def _reference(scene):
 
 
 def line(path) -> str:
+    """The CLI's line: the main path's status, the counts, and every followed branch that
+    neither completed nor returned (its status and where it stopped)."""
     main = path.segments[0]
+    stopped = [f"branch {i} {r.status} at {path.param} = {r.points[-1].lam:.6g}"
+               for i, r in enumerate(path.segments[1:], 1)
+               if r.status not in ("completed", "returned") and r.points]
     return (f"{path.scene.name}: path {main.status} ({main.message}); {len(path.points)} points, "
             f"{len(path.folds)} folds, {len(path.branch_points)} branch points, "
-            f"{len(path.segments) - 1} branches followed, "
+            f"{len(path.segments) - 1} branches followed"
+            + "".join(f" ({s})" for s in stopped) + ", "
             f"{sum(r.wall_time_s for r in path.segments):.1f} s")
