@@ -562,6 +562,30 @@ def test_split_degenerate_pair_is_refined_through_the_fallback_retraction():
     assert sorted(p.lam for p in pair) == pytest.approx([0.14123, 0.14494], abs=2e-4)
 
 
+def test_an_eigenvalue_that_jumps_over_zero_is_no_branch_point():
+    """events._regula_falsi on a monitor that passes through zero (a smooth eigenvalue: the
+    bracket closes on the zero) and on one that jumps over it (the barrier's Hessian jumps at a
+    kink of the contact barrier, -0.64 to +0.30 in a step of 9e-6 on square-I's branch at
+    0.9903): the first is located, the second is flagged ``jumped`` and refine gives no event."""
+    from types import SimpleNamespace
+
+    from der.solvers.continuation import events
+
+    def run(f, ds=3.7e-3):
+        return events._regula_falsi(lambda s: (SimpleNamespace(s=s), f(s)), f(0.0), f(ds), ds,
+                                    SimpleNamespace(s=ds), 12, 1e-5)
+
+    smooth = run(lambda s: 0.3 - 200.0 * s)  # zero at 1.5e-3
+    assert not smooth[3] and smooth[0] == pytest.approx(1.5e-3, abs=1e-5)
+    for where in (1e-4, 1.5e-3, 3.6e-3):
+        jump = run(lambda s, w=where: 0.3 if s < w else -0.64)
+        assert jump[3] and abs(jump[0] - where) < 4e-5
+    steep = run(lambda s: math.tanh((1.5e-3 - s) / 2e-5))  # steep, but it passes through zero
+    assert not steep[3]
+    # a step too short to narrow the bracket says nothing
+    assert not run(lambda s: 0.3 if s < 2e-5 else -0.64, ds=4e-5)[3]
+
+
 def test_the_path_line_names_a_followed_branch_that_stopped():
     """der path's line: the main path's status, and each followed branch that neither
     completed nor returned, with where it stopped (the study's status is the main path's)."""

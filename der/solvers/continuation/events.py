@@ -12,7 +12,11 @@
   (a symmetric ring's) goes through zero, e.g. pentagon-I's branch at 0.2398; labelled
   "branch", ``turning=True`` too (not a fold: there the kernel is one-dimensional);
 - ``t_lam`` keeps its sign and the index changes: one **branch** point (a symmetry-breaking
-  pitchfork) per eigenvalue that crosses zero, each located on its own monitor.
+  pitchfork) per eigenvalue that crosses zero, each located on its own monitor. An eigenvalue
+  that jumps over zero instead (:func:`_jumped`: the bracket narrowed to a few ``xtol`` with the
+  monitor still far from zero on both sides; the contact barrier's Hessian jumps where a pair
+  changes piece, der.solvers.continuation.kinks, and a corrector may land on a nearby
+  equilibrium of another curve) crosses nothing there: no event.
 
 Events are refined in arclength and inserted into the path.
 """
@@ -24,6 +28,8 @@ import math
 import numpy as np
 
 NULL_GAP = 1e3   # the gap in magnitude that sets eigenvalues at zero apart from the rest
+JUMP = 0.1       # a monitor still this share of its step's change from zero at a narrow
+JUMP_WIDTH = 4   # bracket (this many xtol) jumped over zero (_jumped)
 
 
 def null_dim(eigs):
@@ -129,7 +135,9 @@ def refine(cont, a, tq, tl, ds, f, kind, iters=12, xtol=1e-5, b=None):
     ptb, fhi = at(ds) if b is None else (dataclasses.replace(b), f(b))
     if ptb is None or flo is None or fhi is None or flo * fhi > 0:
         return None
-    best_sig, best, unrefined = _regula_falsi(at, flo, fhi, ds, ptb, iters, xtol)
+    best_sig, best, unrefined, jumped = _regula_falsi(at, flo, fhi, ds, ptb, iters, xtol)
+    if jumped and kind == "branch":
+        return None  # the eigenvalue jumped over zero: no eigenvalue crossing to refine
     if kind == "fold" and cont.stability_fn is not None:
         cont.add_stability(best)
     best.event, best.unrefined = kind, unrefined
@@ -142,7 +150,7 @@ def _regula_falsi(at, flo, fhi, hi, ptb, iters, xtol):
     zero (never the start itself, which is on the path), and whether the iteration ended
     because its correctors failed with no trial solved (the event is then the far end, located
     only to the step)."""
-    lo = 0.0
+    lo, f0, hi0 = 0.0, (flo, fhi), hi
     ends = {"hi": (hi, ptb, abs(fhi)), "lo": None}
     raw = {"lo": flo, "hi": fhi}  # the monitor's values at the bracket's ends
     side, failed, solved = 0, 0, False
@@ -178,4 +186,16 @@ def _regula_falsi(at, flo, fhi, hi, ptb, iters, xtol):
         if hi - lo < xtol or abs(fm) <= xtol * slope:
             break
     best_sig, best, _ = min((e for e in ends.values() if e is not None), key=lambda e: e[2])
-    return best_sig, best, failed > 2 and not solved
+    return best_sig, best, failed > 2 and not solved, _jumped(raw, lo, hi, f0, hi0, xtol)
+
+
+def _jumped(raw, lo, hi, f0, hi0, xtol):
+    """Did the monitor jump over zero instead of passing through it? The bracket was narrowed
+    to within ``JUMP_WIDTH`` xtol (and to at most 1/16 of the step ``hi0``) while the monitor at
+    both its ends stayed more than ``JUMP`` of its change over the whole step ``|f0[1] - f0[0]|``
+    away from zero: a monitor that passes through zero is within its slope times the bracket's
+    width of it, a jump stays about its size away however narrow the bracket."""
+    width = hi - lo
+    if not (width < JUMP_WIDTH * xtol and width < hi0 / 16):
+        return False
+    return min(abs(raw["lo"]), abs(raw["hi"])) > JUMP * abs(f0[1] - f0[0])
