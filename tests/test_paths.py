@@ -537,9 +537,9 @@ def test_an_event_whose_refinement_never_solves_is_marked_unrefined():
     from der.solvers.continuation.events import _regula_falsi
 
     far = object()
-    sig, pt, unrefined = _regula_falsi(lambda s: (None, None), -1.0, 1.0, 1.0, far, 12, 1e-5)
+    sig, pt, unrefined, _ = _regula_falsi(lambda s: (None, None), -1.0, 1.0, 1.0, far, 12, 1e-5)
     assert pt is far and sig == 1.0 and unrefined
-    sig, pt, unrefined = _regula_falsi(lambda s: (("pt", s), s - 0.3), -0.3, 0.7, 1.0, far, 12,
+    sig, pt, unrefined, _ = _regula_falsi(lambda s: (("pt", s), s - 0.3), -0.3, 0.7, 1.0, far, 12,
                                        1e-5)
     assert not unrefined and pt == ("pt", pytest.approx(0.3, abs=1e-5))
 
