@@ -537,11 +537,11 @@ def test_an_event_whose_refinement_never_solves_is_marked_unrefined():
     from der.solvers.continuation.events import _regula_falsi
 
     far = object()
-    sig, pt, unrefined, bracket = _regula_falsi(lambda s: (None, None), -1.0, 1.0, 1.0, far, 12,
-                                                1e-5)
+    sig, pt, unrefined, bracket, _ = _regula_falsi(lambda s: (None, None), -1.0, 1.0, 1.0, far,
+                                                   12, 1e-5)
     assert pt is far and sig == 1.0 and unrefined and bracket is None
-    sig, pt, unrefined, bracket = _regula_falsi(lambda s: (("pt", s), s - 0.3), -0.3, 0.7, 1.0,
-                                                far, 12, 1e-5)
+    sig, pt, unrefined, bracket, _ = _regula_falsi(lambda s: (("pt", s), s - 0.3), -0.3, 0.7,
+                                                   1.0, far, 12, 1e-5)
     assert not unrefined and pt == ("pt", pytest.approx(0.3, abs=1e-5)) and bracket is None
 
 
@@ -561,8 +561,8 @@ def test_an_event_whose_correctors_fail_round_the_zero_gets_the_secant_estimate(
         return (None, None) if abs(s - 0.3) < 0.015 else (point(s), s - 0.3)
 
     far = point(1.0)
-    sig, pt, unrefined, bracket = _regula_falsi(at, -0.3, 0.7, 1.0, far, 12, 1e-5)
-    assert not unrefined and bracket is not None
+    sig, pt, unrefined, bracket, jumped = _regula_falsi(at, -0.3, 0.7, 1.0, far, 12, 1e-5)
+    assert not unrefined and bracket is not None and not jumped
     (lo, plo, _), (hi, phi, _) = bracket
     assert lo <= 0.285 and hi >= 0.315
     assert abs(sig - 0.3) >= 0.015
@@ -588,3 +588,46 @@ def test_split_degenerate_pair_is_refined_through_the_fallback_retraction():
     pair = [p for p in main.points if p.event == "branch" and 0.13 < p.lam < 0.16]
     assert len(pair) == 2 and not any(p.unrefined for p in pair)
     assert sorted(p.lam for p in pair) == pytest.approx([0.14123, 0.14494], abs=2e-4)
+
+
+def test_an_eigenvalue_that_jumps_over_zero_is_no_branch_point():
+    """events._regula_falsi on a monitor that passes through zero (a smooth eigenvalue: the
+    bracket closes on the zero) and on one that jumps over it (the barrier's Hessian jumps at a
+    kink of the contact barrier, -0.64 to +0.30 in a step of 9e-6 on square-I's branch at
+    0.9903): the first is located, the second is flagged ``jumped`` and refine gives no event."""
+    from types import SimpleNamespace
+
+    from der.solvers.continuation import events
+
+    def run(f, ds=3.7e-3):
+        return events._regula_falsi(lambda s: (SimpleNamespace(s=s), f(s)), f(0.0), f(ds), ds,
+                                    SimpleNamespace(s=ds), 12, 1e-5)
+
+    smooth = run(lambda s: 0.3 - 200.0 * s)  # zero at 1.5e-3
+    assert not smooth[4] and smooth[0] == pytest.approx(1.5e-3, abs=1e-5)
+    for where in (1e-4, 1.5e-3, 3.6e-3):
+        jump = run(lambda s, w=where: 0.3 if s < w else -0.64)
+        assert jump[4] and abs(jump[0] - where) < 4e-5
+    steep = run(lambda s: math.tanh((1.5e-3 - s) / 2e-5))  # steep, but it passes through zero
+    assert not steep[4]
+    # a step too short to narrow the bracket says nothing
+    assert not run(lambda s: 0.3 if s < 2e-5 else -0.64, ds=4e-5)[4]
+
+
+def test_the_path_line_names_a_followed_branch_that_stopped():
+    """der path's line: the main path's status, and each followed branch that neither
+    completed nor returned, with where it stopped (the study's status is the main path's)."""
+    from types import SimpleNamespace
+
+    def seg(status, lam):
+        return SimpleNamespace(status=status, message="", points=[SimpleNamespace(lam=lam)],
+                               wall_time_s=0.0)
+
+    path = SimpleNamespace(scene=SimpleNamespace(name="sq"), param="curvature.out_of_plane",
+                           segments=[seg("completed", 1.2), seg("step_too_small", 1.0933),
+                                     seg("returned", 0.4)], points=[], folds=[],
+                           branch_points=[])
+    text = path_study.line(path)
+    assert "path completed" in text and "2 branches followed" in text
+    assert "branch 1 step_too_small at curvature.out_of_plane = 1.0933" in text
+    assert "branch 2" not in text
