@@ -9,7 +9,7 @@ warm-up run of each so that the numba cache and the OS file cache are warm):
     python -c pass                                                  (interpreter alone)
     python -c "import numpy"
     python -c "import numpy, scipy.sparse.linalg, scipy.linalg, numba"
-    python -c "import numpy, <a module with one cached njit kernel>; <its first call>"
+    python -c "import numpy, scipy..., numba; <a module with one cached njit kernel>; <its call>"
     python -m der check scenes/square-I.toml
     python -m der -q run scenes/square-I.toml --out <tmp>
 
@@ -17,12 +17,13 @@ warm-up run of each so that the numba cache and the OS file cache are warm):
 best and median wall times and the ratios against the issue's targets: ``der check`` within
 1.5x of ``import numpy``, ``der run`` within 1.3x of the numpy+scipy+numba import.
 
-The fourth and fifth lines are the floor of any command that calls a numba kernel: ``import
-numba`` (and numpy), then that and the first call of a one-loop ``@njit(cache=True)`` function
-whose cache is warm (written to the temporary folder), without scipy. That first call sets up
-numba's typing and target registries (``numba.core.cpu`` ``load_additional_registries``,
-``typing.context`` ``install_registry``), whatever the kernel. That cost (the fifth line less
-the fourth) added to the numpy+scipy+numba import bounds ``der run``'s ratio from below.
+The fourth line is the floor of any command that imports those and calls a numba kernel: the
+same imports, then the first call of a one-loop ``@njit(cache=True)`` function whose cache is
+warm (written to the temporary folder). That first call sets up numba's typing and target
+registries (``numba.core.cpu`` ``load_additional_registries``, ``typing.context``
+``install_registry``), whatever the kernel; without scipy imported first it costs more (the
+registries import part of what scipy does). Its ratio to the bare import bounds ``der run``'s
+from below.
 
 Then the run's time split: from the fastest run's ``summary.json`` (``relax_wall_time_s``, the
 multigrid levels, ``wall_time_s`` of the studies), and from ``python -X importtime`` of the same
@@ -62,14 +63,13 @@ def f(x):
 def commands(out, tmp):
     with open(os.path.join(tmp, "floor_kernel.py"), "w") as f:
         f.write(FLOOR_KERNEL)
-    floor = (f"import numpy, sys; sys.path.insert(0, {tmp!r}); import floor_kernel; "
-             "floor_kernel.f(numpy.ones(3))")
+    floor = ("import numpy, scipy.sparse.linalg, scipy.linalg, numba, sys; "
+             f"sys.path.insert(0, {tmp!r}); import floor_kernel; floor_kernel.f(numpy.ones(3))")
     return {
         "python -c pass": [PY, "-c", "pass"],
         "import numpy": [PY, "-c", "import numpy"],
         "import numpy+scipy+numba": [PY, "-c",
                                      "import numpy, scipy.sparse.linalg, scipy.linalg, numba"],
-        "import numpy+numba": [PY, "-c", "import numpy, numba"],
         "numba: first cached call": [PY, "-c", floor],
         "der check": [PY, "-m", "der", "check", SCENE],
         "der run": [PY, "-m", "der", "-q", "run", SCENE, "--out", out],
@@ -136,11 +136,11 @@ def main(argv=None):
               + ", ".join(f"{t:.3f}" for t in ts))
     b = {k: min(v) for k, v in times.items()}
     m = {k: statistics.median(v) for k, v in times.items()}
-    first = b["numba: first cached call"] - b["import numpy+numba"]
-    base = b["import numpy+scipy+numba"]
-    print(f"  numba's first cached call costs {first:.3f} s (best against best): no command "
-          f"that calls a kernel can be below {(base + first) / base:.2f}x the "
-          "numpy+scipy+numba import")
+    floor, base = b["numba: first cached call"], b["import numpy+scipy+numba"]
+    fm = m["numba: first cached call"] / m["import numpy+scipy+numba"]
+    print(f"  numba's first cached call after those imports costs {floor - base:.3f} s (best "
+          "against best): no command that imports them and calls a kernel can be below "
+          f"{floor / base:.2f}x the numpy+scipy+numba import (median {fm:.2f}x)")
     for a, ref, target in (("der check", "import numpy", 1.5),
                            ("der run", "import numpy+scipy+numba", 1.3)):
         rb, rm = b[a] / b[ref], m[a] / m[ref]
