@@ -175,8 +175,7 @@ class AnimationWriter:
         self.live = live
         self.frames_dir = "frames" if name == "animation" else f"{name}_frames"
         self.path = self.folder / f"{name}.pvd"
-        self.entries = []                     # (time, part, block name, relative file)
-        self._lines = []                      # their lines in the .pvd
+        self._lines = []                      # the .pvd's lines, one per frame and block
         self.n_frames = 0
         self.last_time = None
         self.closed = False
@@ -191,8 +190,7 @@ class AnimationWriter:
         stem = f"frame_{self.n_frames:04d}"
         parts = _write_blocks(self.folder / self.frames_dir, stem, frame, self.strip)
         for i, (b, p) in enumerate(parts):
-            self.entries.append((frame.time, i, b, f"{self.frames_dir}/{p.name}"))
-            self._lines.append(_pvd_line(*self.entries[-1]))
+            self._lines.append(_pvd_line(frame.time, i, b, f"{self.frames_dir}/{p.name}"))
         self.n_frames += 1
         self.last_time = frame.time
         if self.live:
