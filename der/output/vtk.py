@@ -83,7 +83,6 @@ from der.output.vtk_blocks import (EDGE_ARRAYS, NODE_ARRAYS, RESERVED_FIELDS, ce
 from der.output.vtk_xml import XML_HEAD, atomic_write, read_vtu_arrays, write_vtu, xml_attr
 
 
-
 def _write_blocks(folder, stem, frame, strip):
     """Write the block files ``folder/<stem>_<block>.vtu``; returns [(block name, path)]."""
     blocks = [centreline_block(frame)] + ([strip_block(frame)] if strip else [])

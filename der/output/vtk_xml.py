@@ -1,11 +1,10 @@
 """VTK XML UnstructuredGrid files (``.vtu``) written and read with numpy, xml, zlib and base64.
 
 Arrays are inline zlib-compressed base64 (``format="binary"``, ``UInt64`` headers, zlib's level
-``ZLIB_LEVEL``), field data
-values stored by type (strings as UTF-8 bytes in ``UInt8``, booleans ``Int8``, integers
-``Int64``, floats ``Float64``: :mod:`der.output.vtk`, Field data); the reader takes inline ascii
-or binary arrays, compressed or not. Files are written as text built directly (ElementTree only
-reads) to a temporary name and renamed.
+``ZLIB_LEVEL``), field data values stored by type (strings as UTF-8 bytes in ``UInt8``, booleans
+``Int8``, integers ``Int64``, floats ``Float64``: :mod:`der.output.vtk`, Field data); the reader
+takes inline ascii or binary arrays, compressed or not. Files are written as text built
+directly (ElementTree only reads) to a temporary name and renamed.
 """
 from __future__ import annotations
 
@@ -56,7 +55,7 @@ def field_values(arrays: dict) -> dict:
     return out
 
 
-ZLIB_LEVEL = 1  # zlib's fastest level: about 3x faster than its default on these arrays
+ZLIB_LEVEL = 1  # zlib's fastest: half the time of its default (6) on a frame, 3 % larger files
 
 
 def xml_attr(value):

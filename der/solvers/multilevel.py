@@ -60,8 +60,8 @@ def relax_scene(scene, ring=None, model=None, start=None):
     interpolated onto the rounded corners by :func:`der.solvers.start.prolong_rounded`. That
     can end in another stable state of a multistable ring, as another seed can:
     square-I-reference at 100/20 nodes ends in its state 5.293056 (the one seeds 1 and 2 reach)
-    instead of 5.303724. If the last level does
-    not converge from the interpolated start, the relaxation is redone from the flat ring.
+    instead of 5.303724. If the last level does not converge from the interpolated start, the
+    relaxation is redone from the flat ring.
     ``result.levels`` lists every level run (nodes per edge, iterations, energy, seconds).
 
     Returns (ring, model, RelaxResult)."""
@@ -92,7 +92,6 @@ def relax_scene(scene, ring=None, model=None, start=None):
     for m, mc in levels:
         sc = scene.with_values(_coarse_values(scene, m, mc),
                                check_mesh=False)  # coarser on purpose: it only starts the next
-
         rc, mod = build(sc)
         if prev is None:
             r = relax(mod, start_state(sc, rc, mod), tol=ctol, max_iter=spec.max_iter)

@@ -222,12 +222,17 @@ def _joint_rotation(c, J, sj, edges, ring, t0):
         F0 = np.column_stack([ring.d1_0[e], np.cross(t0[e], ring.d1_0[e]), t0[e]])
         frames.append(F @ F0.T)
     Rin, Rout = frames
-    D = Rin.T @ Rout
-    v = 0.5 * np.array([D[2, 1] - D[1, 2], D[0, 2] - D[2, 0], D[1, 0] - D[0, 1]])
+    v, th = _rotation_angle(Rin.T @ Rout)
     sn = np.linalg.norm(v)
-    th = np.arctan2(sn, 0.5 * (np.trace(D) - 1.0))
     w = v * (th / sn if sn > 1e-300 else 1.0)
     return Rin @ rotation_matrices(0.5 * w[None, :])[0]
+
+
+def _rotation_angle(D):
+    """(v, angle) of the rotation matrix ``D``: v the axial vector of its skew part
+    (sin(angle) times the unit axis) and the angle in [0, pi]."""
+    v = 0.5 * np.array([D[2, 1] - D[1, 2], D[0, 2] - D[2, 0], D[1, 0] - D[0, 1]])
+    return v, float(np.arctan2(np.linalg.norm(v), 0.5 * (np.trace(D) - 1.0)))
 
 
 def _extrapolated(d1c, mc, mf, a, b, after, joint, period):
@@ -277,10 +282,8 @@ def natural_state(ring, out_of_plane, in_plane):
         F[j] = F[j - 1] @ R[j % n]
     x = ring.x0[0] + np.vstack([np.zeros(3), np.cumsum(geo.lbar[:, None] * F[:n, :, 2], axis=0)])
     gap_x = x[n] - x[0]
-    D = F[0].T @ F[n]
-    turn = np.arctan2(0.5 * np.linalg.norm([D[2, 1] - D[1, 2], D[0, 2] - D[2, 0],
-                                            D[1, 0] - D[0, 1]]), 0.5 * (np.trace(D) - 1.0))
-    gap = max(float(np.linalg.norm(gap_x)), float(turn))
+    turn = _rotation_angle(F[0].T @ F[n])[1]
+    gap = max(float(np.linalg.norm(gap_x)), turn)
     x = x[:n] - np.arange(n)[:, None] / n * gap_x
     return RodState.from_positions(x, F[:n, :, 0], mref_guess=ring.mbar.copy()), gap
 
