@@ -716,6 +716,63 @@ def test_a_path_with_contact_reports_its_closest_approach_and_contact_event():
     assert first.energy_J == pytest.approx(first.energy_UL_GJ * p.ring.energy_scale)
 
 
+def test_small_ring_kernels_match_the_search_and_the_ccd_of_all_pairs():
+    """A coarse level's exact bounds (kernels over all pairs, midpoints first): the smallest
+    distance and its pair are self_contact's, the step bound is additive_ccd's over every pair,
+    on random, planar and stacked rings, far from and near contact."""
+    rng = np.random.default_rng(3)
+    cases = 0
+    for trial in range(60):
+        n = int(rng.integers(8, 130))
+        skip = int(rng.integers(2, 5))
+        if trial % 3 == 0:
+            x, _ = double_circle(n // 2, 0.05)
+            n = len(x)
+        else:
+            x = fourier_ring(rng, n, amp=0.5)
+            x[:, 2] *= trial % 2  # every other one planar
+        x = np.ascontiguousarray(x)
+        _, dmin, pair = self_contact(x, 0.01, skip)
+        assert kc.ring_min_distance(x, skip) == (dmin, *pair)
+        i, j = np.triu_indices(n, 1)
+        keep = np.minimum(j - i, n - (j - i)) > skip
+        nodes = np.ascontiguousarray(np.column_stack([i, (i + 1) % n, j, (j + 1) % n])[keep])
+        dx = rng.normal(size=(n, 3)) * rng.choice([1e-3, 1e-2, 1e-1, 1.0])
+        rel = np.ascontiguousarray(dx - dx.mean(axis=0))
+        for d in (1e-3, 0.5 * dmin, 0.99 * dmin, 1.01 * dmin):
+            t = kc.additive_ccd(x, rel, nodes, d, 0.1, 1000)
+            assert kc.ring_additive_ccd(x, rel, skip, d, 0.1, 1000) == t
+            cases += 0.0 < t < 1.0
+    assert cases >= 20  # steps that the bound does cut
+
+
+def test_contact_models_bounds_agree_on_small_and_large_rings(monkeypatch):
+    """The contact model's exact bounds on a small ring (SMALL_RING) against its pair list and
+    reference bounds: a lower bound of the smallest distance that holds, and a step bound that
+    keeps every gap positive, on the stacked circles and small moves about them."""
+    import der.analysis.contact_model as CM
+
+    ring, model, r = _stacked(5e-4, m=16)
+    c = model.contact
+    assert c.n <= CM.SMALL_RING
+    rng = np.random.default_rng(11)
+    x0 = r.state.x.copy()
+    for k in range(20):
+        x = x0 + rng.normal(size=x0.shape) * 0.05 * c.dhat
+        dx = rng.normal(size=x.shape) * c.dhat * (k % 4)
+        exact = c.lower_bound(x)
+        t_small = c.max_step(x, dx)
+        monkeypatch.setattr(CM, "SMALL_RING", 0)
+        big = CM.ContactModel(c.lbar, c.vlen, c.d, c.dhat, c.stiffness)
+        assert big.lower_bound(x) <= exact == c.min_distance(x)[0]
+        t_big = big.max_step(x, dx)
+        monkeypatch.undo()
+        for t in (t_small, t_big):
+            alphas = np.linspace(0.0, t, 41)
+            assert min(self_contact(x + a * dx, c.d, c.skip)[1] for a in alphas) > c.d
+        assert t_small >= 0.5 * t_big
+
+
 @pytest.mark.parametrize("n", [30, 200, 500])
 def test_small_rings_find_the_kd_trees_candidate_pairs(n, monkeypatch):
     """Up to DENSE_MAX edges the candidates come from all midpoint distances at once: the same

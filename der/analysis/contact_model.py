@@ -27,6 +27,7 @@ from der.analysis.contact import (close_pairs, close_point_edge_pairs, contact_t
                                   point_edge_nodes, self_contact)
 
 SKIN = 1.0  # the pair list's radius is (1 + SKIN) (d + dhat)
+SMALL_RING = 128  # up to this many edges the bounds are exact, over all pairs (kernels)
 SAFE = 1 + 1e-12  # relative margin on the bounds (round-off of the displacements)
 
 
@@ -84,6 +85,7 @@ class ContactModel:
         self.skip = max(2, int(np.ceil(3 * (self.d + self.dhat) / self.lbar.min())))
         self.kappa = self.stiffness / _layer_pressure(self.d, self.dhat, 0.25 * self.dhat)
         self._ref = None  # (x, smallest distance there): see lower_bound
+        self._small = None  # (x, smallest distance there) of a small ring's last lower_bound
         self._list = None  # the PairList
         self._last = None  # (x, terms with the Hessian): energy, gradient and blocks at one x
         self.searches = 0  # pair searches (self_contact or a new list) so far
@@ -130,7 +132,21 @@ class ContactModel:
         state less twice the largest node displacement from it (a segment distance moves by at
         most that); the reference is renewed at ``x`` (one :func:`self_contact`) when that
         bound comes within ``d + dhat``, and a pair list is made there if the distance is within
-        the list's radius."""
+        the list's radius. A ring of at most ``SMALL_RING`` edges (a coarse level) gets the
+        smallest distance itself, over all pairs (:func:`der.kernels.contact.ring_min_distance`):
+        there the pairs a few edges apart along the rod set the reference's distance, and a
+        coarse step moves the nodes by more than it, so the bound from a reference would be
+        renewed at nearly every trial state."""
+        if self.n <= SMALL_RING:
+            from der.kernels.contact import ring_min_distance
+
+            x = np.ascontiguousarray(x, dtype=float)
+            last = self._small
+            if last is not None and np.array_equal(last[0], x):  # the terms, then the step
+                return last[1]
+            dmin = float(ring_min_distance(x, self.skip)[0])
+            self._small = (x.copy(), dmin)
+            return dmin
         pl, disp = self._valid_list(x)
         if pl is not None:
             return pl.lower_bound(x, disp)
@@ -147,22 +163,29 @@ class ContactModel:
         return dmin
 
     def terms(self, x, want_hess=False):
-        """(energy, gradient (N, 3), Hessian blocks (M, 12, 12), nodes (M, 4)) at ``x``; only
-        the pairs whose barrier is active are returned with ``want_hess``. The energy is
-        ``inf`` if a gap is not positive. Far from contact (:meth:`lower_bound` at least
-        ``d + dhat``, where every barrier is exactly zero) no pair is evaluated."""
+        """(energy, gradient (N, 3), Hessian blocks (M, 12, 12), nodes (M, 4)) at ``x``, only
+        the pairs whose barrier is active; without ``want_hess`` the blocks are not computed
+        (a trial state's energy and gradient cost a fraction of them) and (energy, gradient,
+        None, None) is returned. The energy is ``inf`` if a gap is not positive. Far from
+        contact (:meth:`lower_bound` at least ``d + dhat``, where every barrier is exactly
+        zero) no pair is evaluated. The last state's terms are kept (e.g. a gradient, then the
+        blocks at the same state)."""
         x = np.ascontiguousarray(x, dtype=float)
         if self.lower_bound(x) >= self.d + self.dhat:
             return 0.0, np.zeros((self.n, 3)), np.zeros((0, 12, 12)), np.zeros((0, 4), np.int64)
         last = self._last
-        if last is not None and np.array_equal(last[0], x):  # e.g. gradient, then the blocks
+        if (last is not None and (not want_hess or last[1][2] is not None)
+                and np.array_equal(last[0], x)):
             E, g, H, nodes = last[1]
-            return E, g.copy(), H, nodes
+            return (E, g.copy(), H, nodes) if want_hess else (E, g.copy(), None, None)
         pl = self._valid_list(x)[0] or self._new_list(x)
         E, g, H = contact_terms(x, pl.nodes, self.d, self.dhat, self.kappa, pl.weight, pl.eps,
-                                True)
-        keep = np.any(H != 0.0, axis=(1, 2))
-        H, nodes = H[keep], pl.nodes[keep]
+                                want_hess)
+        if want_hess:
+            keep = np.any(H != 0.0, axis=(1, 2))
+            H, nodes = H[keep], pl.nodes[keep]
+        else:
+            H = nodes = None
         self._last = (x.copy(), (E, g.copy(), H, nodes))
         return E, g, H, nodes
 
@@ -230,14 +253,20 @@ class ContactModel:
         """A step fraction in [0, 1] along ``x + t dx`` (positions) keeping every gap positive:
         1 at once when no distance can fall by the step's ``2 max |dx|`` to ``d``; from the
         pair list when the step cannot bring a pair outside it within ``d``; else
-        :func:`der.analysis.contact.max_step_before_contact`."""
+        :func:`der.analysis.contact.max_step_before_contact`; for a ring of at most
+        ``SMALL_RING`` edges, the same additive CCD over all pairs at once
+        (:func:`der.kernels.contact.ring_additive_ccd`)."""
         x = np.ascontiguousarray(x, dtype=float)
         dx = np.asarray(dx, dtype=float)
         vmax = float(np.sqrt((dx ** 2).sum(1).max()))
         if self.lower_bound(x) - self.d > 2.0 * vmax * SAFE:
             return 1.0
-        pl, disp = self._valid_list(x)
         rel = np.ascontiguousarray(dx - dx.mean(axis=0))  # a translation changes no distance
+        if self.n <= SMALL_RING:
+            from der.kernels.contact import ring_additive_ccd
+
+            return float(ring_additive_ccd(x, rel, self.skip, self.d, 0.1, 1000))
+        pl, disp = self._valid_list(x)
         vrel = float(np.sqrt((rel ** 2).sum(1).max()))
         if pl is None or (self.d + 2.0 * vrel) * SAFE >= pl.radius - 2.0 * disp * SAFE:
             return max_step_before_contact(x, dx, self.d, self.skip)

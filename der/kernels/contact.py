@@ -29,7 +29,7 @@ from here too.
 import numpy as np
 from numba import njit
 
-from der.kernels.contact_ccd import additive_ccd
+from der.kernels.contact_ccd import additive_ccd, ring_additive_ccd, ring_min_distance
 from der.kernels.contact_distance import (PARALLEL_EPS, TYPE_EE, TYPE_EP, TYPE_PE, TYPE_PP,
                                           _distance_at, closest_parameters, edge_vectors,
                                           pair_distances,
@@ -39,7 +39,8 @@ __all__ = ["PARALLEL_EPS", "TYPE_EE", "TYPE_EP", "TYPE_PE", "TYPE_PP", "additive
            "barrier", "barrier_energy", "barrier_energy_grad_hess", "barrier_terms",
            "barrier_terms_typed", "closest_parameters", "mollified_pair_barrier", "mollifier",
            "pair_barrier", "pair_barrier_at", "pair_distances", "pair_types", "quad_distances",
-           "segment_distance", "segment_distances", "typed_parameters"]
+           "ring_additive_ccd", "ring_min_distance", "segment_distance", "segment_distances",
+           "typed_parameters"]
 
 
 @njit(cache=True)
@@ -81,31 +82,36 @@ def pair_barrier_at(p0, p1, q0, q1, sig, tau, ty, d, dhat, kappa, want_hess, gra
     """:func:`pair_barrier` with the closest-point parameters ``sig, tau`` and distance type
     ``ty`` given: those of :func:`closest_parameters`, or a type continued off its region
     (:func:`typed_parameters`), where the same formulas are the smooth continuation."""
-    c = np.array([1.0 - sig, sig, tau - 1.0, -tau])
-    w = np.empty(3)
-    a = np.empty(3)
-    b = np.empty(3)
-    for k in range(3):
-        w[k] = c[0] * p0[k] + c[1] * p1[k] + c[2] * q0[k] + c[3] * q1[k]
-        a[k] = p1[k] - p0[k]
-        b[k] = q1[k] - q0[k]
+    c0, c1, c2, c3 = 1.0 - sig, sig, tau - 1.0, -tau
+    w0 = c0 * p0[0] + c1 * p1[0] + c2 * q0[0] + c3 * q1[0]
+    w1 = c0 * p0[1] + c1 * p1[1] + c2 * q0[1] + c3 * q1[1]
+    w2 = c0 * p0[2] + c1 * p1[2] + c2 * q0[2] + c3 * q1[2]
     if ty == TYPE_EE:  # w is along n = a x b: take it so, free of the parameters' rounding
-        n0 = a[1] * b[2] - a[2] * b[1]
-        n1 = a[2] * b[0] - a[0] * b[2]
-        n2 = a[0] * b[1] - a[1] * b[0]
+        a0, a1, a2 = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
+        b0, b1, b2 = q1[0] - q0[0], q1[1] - q0[1], q1[2] - q0[2]
+        n0 = a1 * b2 - a2 * b1
+        n1 = a2 * b0 - a0 * b2
+        n2 = a0 * b1 - a1 * b0
         f = ((p0[0] - q0[0]) * n0 + (p0[1] - q0[1]) * n1 + (p0[2] - q0[2]) * n2) / (
             n0 * n0 + n1 * n1 + n2 * n2)
-        w[0], w[1], w[2] = f * n0, f * n1, f * n2
-    s = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
+        w0, w1, w2 = f * n0, f * n1, f * n2
+    s = w0 * w0 + w1 * w1 + w2 * w2
     dist = np.sqrt(s)
     gap = dist - d
     grad[:] = 0.0
     if want_hess:
         hess[:, :] = 0.0
-    if gap >= dhat:
+    if gap >= dhat:  # out of reach (most pairs of a pair list): before any array is made
         return 0.0
     if gap <= 0.0:
         return np.inf
+    c = np.array([c0, c1, c2, c3])
+    w = np.array([w0, w1, w2])
+    a = np.empty(3)
+    b = np.empty(3)
+    for k in range(3):
+        a[k] = p1[k] - p0[k]
+        b[k] = q1[k] - q0[k]
     e0, e1, e2 = barrier(gap, dhat)
     es = kappa * e1 / (2.0 * dist)  # dE/ds, s = D^2
     ess = kappa * (e2 / (4.0 * s) - e1 / (4.0 * s * dist))

@@ -83,8 +83,13 @@ class BandLayout:
         a, b = np.triu_indices(4, 1)
         rows = np.concatenate([i, i, nodes[:, a].ravel()])
         cols = np.concatenate([(i + 1) % n, (i + 2) % n, nodes[:, b].ravel()])
-        g = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n)).tocsr()
-        order = reverse_cuthill_mckee((g + g.T).tocsr(), symmetric_mode=True)
+        # the symmetric graph's canonical CSR (sorted, no duplicates: what (g + g.T).tocsr()
+        # gives), made directly
+        keys = np.unique(np.concatenate([rows * n + cols, cols * n + rows]))
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(keys // n, minlength=n))])
+        g = sp.csr_matrix((np.ones(len(keys)), (keys % n).astype(np.int32),
+                           indptr.astype(np.int32)), shape=(n, n))
+        order = reverse_cuthill_mckee(g, symmetric_mode=True)
         node_pos = np.empty(n, np.int64)
         node_pos[order] = np.arange(n)
         pos = node_layout(node_pos)

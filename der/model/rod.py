@@ -279,8 +279,8 @@ class RodModel:
         """(E, g, hv, hs): energy and gradient (with contact) and the rod's local Hessians (the
         contact's blocks come from :meth:`contact_blocks`; :meth:`hessian` joins them)."""
         E, g, hv, hs = K.energy_grad_hess(*self._args(s, terms), True)
-        if self._with_contact(terms):
-            E = self._add_contact(s, E, g)[0]
+        if self._with_contact(terms):  # the contact's blocks too, for hessian() to take
+            E = self._add_contact(s, E, g, want_hess=True)[0]
         return E, g, hv, hs
 
     def strains(self, s) -> Strains:
