@@ -813,8 +813,10 @@ def test_pair_list_gives_what_a_search_at_every_state_gives():
     rot = np.array([[np.cos(th), -np.sin(th), 0], [np.sin(th), np.cos(th), 0], [0, 0, 1]])
     for k in range(40):
         x = x @ rot.T + rng.normal(size=x.shape) * 0.03 * c.dhat
+        Et, gt, Ht, _ = c.terms(x)  # a trial state's: no blocks; then the blocks at it
         E, g, H, nodes = c.terms(x, True)
         E0, g0, H0, nodes0 = fresh().terms(x, True)
+        assert Ht is None and Et == E and np.array_equal(gt, g)
         assert E == E0 and np.array_equal(g, g0)
         assert np.array_equal(nodes, nodes0) and np.array_equal(H, H0)
         assert 0 < E < np.inf
