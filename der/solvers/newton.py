@@ -203,7 +203,7 @@ def _relax(model, state, tol, max_iter, escape_saddles, homotopy, time_budget_s)
         budget = max_iter - total if last else budget
         r = _newton(model if f == 1.0 else model.with_ea_scale(f), s,
                     tol if last else max(1e-6, tol), budget, escape_saddles and last,
-                    t0 + time_budget_s)
+                    t0 + time_budget_s, early=not last)
         total += r.iterations
         escapes += r.escapes
         hist += r.history
@@ -245,7 +245,8 @@ class _Walk:
                            tol_used=self.tol if tol_used is None else tol_used)
 
 
-def _newton(model, s, tol, max_iter, escape_saddles, deadline, chord_steps=4) -> RelaxResult:
+def _newton(model, s, tol, max_iter, escape_saddles, deadline, chord_steps=4,
+            early=False) -> RelaxResult:
     """Levenberg-Marquardt-damped Newton with a second-order correction.
 
     Solve ``(H + lam D) p = -g`` (``D = diag |H|``); take ``s + p``, then up to ``chord_steps``
@@ -254,6 +255,10 @@ def _newton(model, s, tol, max_iter, escape_saddles, deadline, chord_steps=4) ->
     carry the step on along the valley, at the cost of a back-substitution each. Accept if the
     energy falls by at least a tenth of the quadratic model's prediction; adapt ``lam`` by the
     ratio. ``lam = 0`` near a minimum: quadratic convergence.
+
+    ``early``: an early stage of the stretch homotopy (no saddle escape; its result only starts
+    the next stage): a gradient below ``tol`` ends it without the Hessian, whose Cholesky would
+    only word the message (a minimum or not) that the next stage's result replaces.
     """
     E, g = model.energy_grad(s)
     if model.contact is not None and not np.isfinite(E):
@@ -269,6 +274,8 @@ def _newton(model, s, tol, max_iter, escape_saddles, deadline, chord_steps=4) ->
         modes = model.rigid(w.s)
         w.g = modes.project(w.g)
         gn = float(np.abs(w.g).max())
+        if early and gn < tol and not escape_saddles:  # ends the stage whatever the Hessian
+            return w.result(True, "converged", _converged_msg(gn, tol, tol, w.last_step), gn)
         ab, lay, W, pinned = _assembled(model, w.s, Wn)
         floor = FLOOR_FACTOR * np.finfo(float).eps * np.abs(ab[-1]).max()
         # below tol; or below the round-off floor once Newton's own steps have become too small
