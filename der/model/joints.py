@@ -53,10 +53,8 @@ def flat_frame(psi, roll):
     about its axis by ``roll``."""
     c, s = math.cos(psi), math.sin(psi)
     cr, sr = math.cos(roll), math.sin(roll)
-    t = np.array([c, s, 0.0])
-    d1 = np.array([sr * s, -sr * c, cr])   # cos(roll) z + sin(roll) t x z
-    d2 = np.array([cr * s, -cr * c, -sr])  # t x d1
-    return np.column_stack([d1, d2, t])
+    # columns: t = (c, s, 0), d1 = cos(roll) z + sin(roll) t x z, d2 = t x d1
+    return np.array([[sr * s, cr * s, c], [-sr * c, -cr * c, s], [cr, -sr, 0.0]])
 
 
 def flat_directors(psi, roll):

@@ -104,10 +104,19 @@ class _Edges:
     side_start: np.ndarray
 
     @classmethod
-    def of_rows(cls, rows, side_start):
-        a = np.array(rows, dtype=float)
-        return cls(*(a[:, k].copy() for k in range(4)), a[:, 4].astype(int), a[:, 5].copy(),
-                   a[:, 6].copy(), np.array(side_start))
+    def of_columns(cls, columns, counts, side_start):
+        """The table from its seven columns (length ... roll), each a list of parts in ring
+        order, a part an array of its ``counts`` edges or a scalar repeated over them."""
+        ends = np.cumsum(counts)
+
+        def col(parts):
+            out = np.empty(ends[-1])
+            for p, a, b in zip(parts, ends - counts, ends):
+                out[a:b] = p
+            return out
+
+        c = [col(parts) for parts in columns]
+        return cls(*c[:4], c[4].astype(int), *c[5:], np.array(side_start))
 
 
 def _rounded_edges(scene, lengths):
@@ -118,17 +127,18 @@ def _rounded_edges(scene, lengths):
     rr = r.corner_radius / r.edge_length
     Mc = scene.mesh.nodes_per_corner
     straight = lengths - 2 * rr * math.tan(math.pi / n)
-    rows, side_start, psi = [], [], 0.0
+    c = np.arange(Mc) + 0.5  # corner edge c at the fraction (c + 0.5) / Mc of its arc
+    cols, side_start, psi = [[] for _ in range(7)], [], 0.0
     for k in range(n):
-        side_start.append(len(rows))
-        rows += [[straight[k] / M, 0.0, tp * sg[k], tp * sg[k], k, psi, 0.0]] * M
+        side_start.append(k * (M + Mc))
         knext = (k + 1) % n
-        for c in range(Mc):
-            f = (c + 0.5) / Mc
-            rows.append([rr * ext / Mc, 1.0 / rr, 0.0, tp * (sg[k] + (sg[knext] - sg[k]) * f),
-                         n + knext, psi + (c + 0.5) * ext / Mc, 0.0])
+        straight_part = (straight[k] / M, 0.0, tp * sg[k], tp * sg[k], k, psi, 0.0)
+        corner = (rr * ext / Mc, 1.0 / rr, 0.0, tp * (sg[k] + (sg[knext] - sg[k]) * (c / Mc)),
+                  n + knext, psi + c * ext / Mc, 0.0)
+        for col, a, b in zip(cols, straight_part, corner):
+            col += [a, b]
         psi += ext
-    return _Edges.of_rows(rows, side_start)
+    return _Edges.of_columns(cols, [M, Mc] * n, side_start)
 
 
 def _rigid_edges(scene, lengths):
@@ -137,16 +147,15 @@ def _rigid_edges(scene, lengths):
     n, M = scene.ring.sides, scene.mesh.nodes_per_edge
     sg, tp, ext = np.asarray(scene.curvature.signs, dtype=float), 2 * math.pi, 2 * math.pi / n
     slots = np.asarray(scene.ring.slot_angles_rad)
-    rows, side_start = [], []
+    f = (np.arange(M) + 0.5) / M
+    roll = []
     for k in range(n):
-        side_start.append(len(rows))
         a = slot_roll(slots[k][1])            # outgoing edge at joint k: theta_2
         b = slot_roll(slots[(k + 1) % n][0])  # incoming edge at joint k+1: theta_1
-        for m in range(M):
-            f = (m + 0.5) / M
-            rows.append([lengths[k] / M, 0.0, tp * sg[k], tp * sg[k], k, k * ext,
-                         a + (b - a) * f])
-    return _Edges.of_rows(rows, side_start)
+        roll.append(a + (b - a) * f)
+    cols = ([lengths[k] / M for k in range(n)], [0.0] * n, [tp * sg[k] for k in range(n)],
+            [tp * sg[k] for k in range(n)], list(range(n)), [k * ext for k in range(n)], roll)
+    return _Edges.of_columns(cols, [M] * n, [k * M for k in range(n)])
 
 
 def _side_lengths(scene):
