@@ -564,3 +564,14 @@ def rigid_basis(x, t):
                 s += B[r, k] * V[k, j]
             Q[r, j] = s
     return Q
+
+
+@njit(cache=True)
+def retract_energy_grad(x, dq, theta, u, t, mref, lbar, kbar, mbar, S, ea):
+    """:func:`retract_state` by the dof increment ``dq`` (4N,) followed by the energy and
+    gradient there (:func:`energy_grad_hess` without the Hessian), in one call: (x, theta, u,
+    t, mref, E, g)."""
+    d = dq.reshape(x.shape[0], 4)
+    xn, th, un, tn, mn = retract_state(x, d[:, :3], d[:, 3], theta, u, t, mref)
+    E, g, _, _ = energy_grad_hess(xn, th, un, mn, lbar, kbar, mbar, S, ea, False)
+    return xn, th, un, tn, mn, E, g

@@ -275,6 +275,16 @@ class RodModel:
             E = self._add_contact(s, E, g)[0]
         return E, g
 
+    def retracted_energy_grad(self, s, dq):
+        """(``s.retracted(dq)``, its energy, its gradient): :meth:`RodState.retracted` then
+        :meth:`energy_grad`, in one kernel call without contact (the same numbers)."""
+        if self.contact is not None:
+            s2 = s.retracted(dq)
+            return (s2, *self.energy_grad(s2))
+        x, th, u, t, mref, E, g = K.retract_energy_grad(
+            s.x, np.ascontiguousarray(dq), s.theta, s.u, s.t, s.mref, *self._args(s)[4:])
+        return RodState(x, th, u, t, mref), E, g
+
     def local_hessians(self, s, terms=None):
         """(E, g, hv, hs): energy and gradient (with contact) and the rod's local Hessians (the
         contact's blocks come from :meth:`contact_blocks`; :meth:`hessian` joins them)."""

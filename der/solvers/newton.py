@@ -388,7 +388,7 @@ def _damped_step(model, w, ab, lay, W, pinned, modes, gn, chord_steps, floor=0.0
         # round-off's bound alone would skip chords a near-zero energy takes): a heuristic,
         # nothing bounds a chord's decrease by the step's predicted one
         skip = -pred < min(noise, 1e-12 * abs(E))
-        s2, E2, g2 = _chords(model, s.retracted(p), lay, c, modes, 0 if skip else chord_steps)
+        s2, E2, g2 = _chords(model, s, p, lay, c, modes, 0 if skip else chord_steps)
         rho = (E2 - E) / pred if pred < 0 else -1.0
         if np.isfinite(E2) and rho > 0.1:
             return s2, E2, g2, rho
@@ -406,15 +406,15 @@ def _damped_step(model, w, ab, lay, W, pinned, modes, gn, chord_steps, floor=0.0
     return None
 
 
-def _chords(model, s2, lay, c, modes, chord_steps):
-    """Chord corrections from ``s2`` with the same factor ``c`` while they lower the energy."""
-    E2, g2 = model.energy_grad(s2)
+def _chords(model, s, p, lay, c, modes, chord_steps):
+    """The step ``p`` from ``s`` (retracted), then chord corrections with the same factor
+    ``c`` while they lower the energy: (state, energy, gradient)."""
+    s2, E2, g2 = model.retracted_energy_grad(s, p)
     for _k in range(chord_steps):
         cc = -_solve(lay, c, modes.project(g2))
         if model.contact is not None and _contact_capped(model, s2, cc) is not cc:
             break  # a chord step that would reach a contact: not taken
-        s3 = s2.retracted(cc)
-        E3, g3 = model.energy_grad(s3)
+        s3, E3, g3 = model.retracted_energy_grad(s2, cc)
         if not (E3 < E2 - 1e-12 * abs(E2)):
             break
         s2, E2, g2 = s3, E3, g3
