@@ -770,7 +770,14 @@ def test_contact_models_bounds_agree_on_small_and_large_rings(monkeypatch):
         for t in (t_small, t_big):
             alphas = np.linspace(0.0, t, 41)
             assert min(self_contact(x + a * dx, c.d, c.skip)[1] for a in alphas) > c.d
-        assert t_small >= 0.5 * t_big
+        assert t_small >= 0.5 * t_big  # not a useless bound (a heuristic margin)
+    # passed through itself (two layers closer than d): no step, an infinite energy
+    x = np.ascontiguousarray(x0.copy())
+    k = c.min_distance(x0)[1]
+    x[k[1]] = x[k[0]]  # one edge's first node onto the other's
+    assert c.lower_bound(x) <= c.d
+    assert c.max_step(x, rng.normal(size=x.shape) * c.dhat) == 0.0
+    assert c.energy(x) == np.inf
 
 
 @pytest.mark.parametrize("n", [30, 200, 500])

@@ -15,6 +15,13 @@ the smallest distance from below (the list's smallest distance at ``x``, or ``R`
 the displacement) and serves the step bound of a step too short to bring any other pair within
 ``d``. Far from contact (the smallest distance at a reference state, less twice the largest node
 displacement since, at least ``d + dhat``) no pair is searched at all.
+
+A ring of at most ``SMALL_RING`` edges (a coarse level of the multilevel start, or a coarse
+mesh) gets the smallest distance and the step bound over all its pairs at once instead
+(:func:`der.kernels.contact.ring_min_distance`, :func:`der.kernels.contact.ring_additive_ccd`):
+there the pairs a few edges apart along the rod set the smallest distance, and a coarse step
+moves the nodes by more than it, so a bound kept from a reference state would be renewed at
+nearly every trial state. Its ``searches`` count only the pair lists made.
 """
 from __future__ import annotations
 
@@ -87,7 +94,7 @@ class ContactModel:
         self._ref = None  # (x, smallest distance there): see lower_bound
         self._small = None  # (x, smallest distance there) of a small ring's last lower_bound
         self._list = None  # the PairList
-        self._last = None  # (x, terms with the Hessian): energy, gradient and blocks at one x
+        self._last = None  # (x, terms): energy, gradient and (or None) blocks at one x
         self.searches = 0  # pair searches (self_contact or a new list) so far
 
     @classmethod
@@ -168,8 +175,8 @@ class ContactModel:
         (a trial state's energy and gradient cost a fraction of them) and (energy, gradient,
         None, None) is returned. The energy is ``inf`` if a gap is not positive. Far from
         contact (:meth:`lower_bound` at least ``d + dhat``, where every barrier is exactly
-        zero) no pair is evaluated. The last state's terms are kept (e.g. a gradient, then the
-        blocks at the same state)."""
+        zero) no pair is evaluated, and the blocks are empty arrays either way. The last
+        state's terms are kept (e.g. a gradient, then the blocks at the same state)."""
         x = np.ascontiguousarray(x, dtype=float)
         if self.lower_bound(x) >= self.d + self.dhat:
             return 0.0, np.zeros((self.n, 3)), np.zeros((0, 12, 12)), np.zeros((0, 4), np.int64)

@@ -49,9 +49,10 @@ def additive_ccd(x, dx, nodes, d, min_fraction, max_iter):
 @njit(cache=True)
 def _pair_ccd(x, dx, a, b, c0, c1, d, min_fraction, max_iter, best, y, v):
     """:func:`additive_ccd` of the pair of segments ``a-b`` and ``c0-c1`` given the bound
-    ``best`` so far: its ``t``, at least ``best`` if it cannot lower it, -1 if its gap is not
-    positive at ``x`` (``y``, ``v``: (4, 3) work arrays)."""
-    nd = (a, b, c0, c1)
+    ``best`` so far: its ``t`` (never below 0: a gap at round-off can drift the advances below
+    it), at least ``best`` if it cannot lower it, -1 if its gap is not positive at ``x`` (``y``,
+    ``v``: (4, 3) work arrays)."""
+    nd = (np.int64(a), np.int64(b), np.int64(c0), np.int64(c1))
     gap0 = segment_distance(x[a], x[b], x[c0], x[c1]) - d
     if gap0 <= 0.0:
         return -1.0
@@ -82,7 +83,7 @@ def _pair_ccd(x, dx, a, b, c0, c1, d, min_fraction, max_iter, best, y, v):
         if t >= best or it >= max_iter:
             break
         tl = 0.9 * g / lp
-    return t
+    return max(t, 0.0)
 
 
 @njit(cache=True)
@@ -122,7 +123,7 @@ def ring_min_distance(x, skip):
         for j in range(i + 1, n):
             if not _apart(i, j, n, skip):
                 continue
-            r = best * (1.0 + 1e-12) + half[i] + half[j]
+            r = (best + half[i] + half[j]) * (1.0 + 1e-12)  # margin: the midpoints' round-off
             m2 = ((mid[i, 0] - mid[j, 0]) ** 2 + (mid[i, 1] - mid[j, 1]) ** 2
                   + (mid[i, 2] - mid[j, 2]) ** 2)
             if m2 > r * r:
@@ -160,7 +161,7 @@ def ring_additive_ccd(x, dx, skip, d, min_fraction, max_iter):
         for j in range(i + 1, n):
             if not _apart(i, j, n, skip):
                 continue
-            r = max(ue[i], ue[j]) * best + d + half[i] + half[j]
+            r = (max(ue[i], ue[j]) * best + d + half[i] + half[j]) * (1.0 + 1e-12)
             m2 = ((mid[i, 0] - mid[j, 0]) ** 2 + (mid[i, 1] - mid[j, 1]) ** 2
                   + (mid[i, 2] - mid[j, 2]) ** 2)
             if m2 > r * r:
