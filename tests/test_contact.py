@@ -716,10 +716,14 @@ def test_a_path_with_contact_reports_its_closest_approach_and_contact_event():
     assert first.energy_J == pytest.approx(first.energy_UL_GJ * p.ring.energy_scale)
 
 
-def test_small_ring_kernels_match_the_search_and_the_ccd_of_all_pairs():
-    """A coarse level's exact bounds (kernels over all pairs, midpoints first): the smallest
-    distance and its pair are self_contact's, the step bound is additive_ccd's over every pair,
-    on random, planar and stacked rings, far from and near contact."""
+def test_small_ring_kernels_match_the_search_and_the_ccd_of_all_pairs(monkeypatch):
+    """A small ring's exact bounds (kernels over all pairs, midpoints first, which self_contact
+    uses up to DENSE_MAX edges): the smallest distance and its pair are those of the KD-tree
+    search, the step bound is additive_ccd's over every pair, on random, planar and stacked
+    rings, far from and near contact."""
+    from der.analysis import contact as C
+
+    monkeypatch.setattr(C, "DENSE_MAX", 0)  # self_contact by its KD-tree search
     rng = np.random.default_rng(3)
     cases = 0
     for trial in range(60):

@@ -13,7 +13,10 @@ segment-segment distances come from :mod:`der.kernels.contact`. The time also gr
 number of neighbours along the rod within ``r`` (~ r / l per edge, all skipped).
 
 - :func:`self_contact`: the flag of a state that touches or passes through itself (the smallest
-  distance between edges that are not neighbours, against a thickness).
+  distance between edges that are not neighbours, against a thickness). Up to ``DENSE_MAX``
+  edges every pair is compared in one kernel (:func:`der.kernels.contact.ring_min_distance`,
+  a pair passed over when its midpoints put it beyond the best so far): the same distance and
+  pair as the search, at a fraction of its cost there.
 - :func:`close_pairs` (edge-edge) and :func:`close_point_edge_pairs` (node-edge): the pairs
   within a distance, for the contact energy.
 - :func:`contact_energy` (edge pairs) and :func:`contact_terms` (pairs given by their nodes:
@@ -243,6 +246,11 @@ def self_contact(x, thickness, skip=None):
         skip = default_skip(x, thickness)
     if n <= 2 * skip + 1:  # no pair is more than skip edges apart
         return False, np.inf, (-1, -1)
+    if n <= DENSE_MAX:  # all pairs in one kernel, the nearest candidates first unmeasured
+        from der.kernels.contact import ring_min_distance
+
+        best, i, j = ring_min_distance(x, skip)
+        return bool(best < thickness), float(best), (int(i), int(j))
     # an upper bound of the smallest distance: the pairs just skip + 1 edges apart
     i0 = np.arange(n, dtype=np.int64)
     d0, _ = pair_distances(x, i0, (i0 + skip + 1) % n)

@@ -54,8 +54,10 @@ def _layer_pressure(d, dhat, gap, kappa=1.0, samples=4001):
 
 
 def max_displacement(x, xr):
-    """The largest node displacement ``max_k |x_k - xr_k|``."""
-    return float(np.sqrt(((x - xr) ** 2).sum(1).max()))
+    """The largest node displacement ``max_k |x_k - xr_k|`` (a kernel)."""
+    from der.kernels.contact import max_displacement as kernel
+
+    return float(kernel(np.ascontiguousarray(x, dtype=float), xr))
 
 
 @dataclass(frozen=True)

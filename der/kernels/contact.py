@@ -29,15 +29,16 @@ from here too.
 import numpy as np
 from numba import njit
 
-from der.kernels.contact_ccd import additive_ccd, ring_additive_ccd, ring_min_distance
+from der.kernels.contact_ccd import (additive_ccd, max_displacement, ring_additive_ccd,
+                                     ring_min_distance)
 from der.kernels.contact_distance import (PARALLEL_EPS, TYPE_EE, TYPE_EP, TYPE_PE, TYPE_PP,
                                           _distance_at, closest_parameters, edge_vectors,
                                           pair_distances,
                                           quad_distances, segment_distance, segment_distances)
 
-__all__ = ["PARALLEL_EPS", "TYPE_EE", "TYPE_EP", "TYPE_PE", "TYPE_PP", "additive_ccd",
-           "barrier", "barrier_energy", "barrier_energy_grad_hess", "barrier_terms",
-           "barrier_terms_typed", "closest_parameters", "mollified_pair_barrier", "mollifier",
+__all__ = ["PARALLEL_EPS", "TYPE_EE", "TYPE_EP", "TYPE_PE", "TYPE_PP", "additive_ccd", "barrier",
+           "barrier_energy", "barrier_energy_grad_hess", "barrier_terms", "barrier_terms_typed",
+           "closest_parameters", "max_displacement", "mollified_pair_barrier", "mollifier",
            "pair_barrier", "pair_barrier_at", "pair_distances", "pair_types", "quad_distances",
            "ring_additive_ccd", "ring_min_distance", "segment_distance", "segment_distances",
            "typed_parameters"]

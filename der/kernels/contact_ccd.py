@@ -172,3 +172,15 @@ def ring_additive_ccd(x, dx, skip, d, min_fraction, max_iter):
                 return 0.0
             best = min(best, t)
     return best
+
+
+@njit(cache=True)
+def max_displacement(x, xr):
+    """The largest node displacement ``max_k |x_k - xr_k|`` of (N, 3) positions (each
+    squared length summed in the order x, y, z, as numpy's ``((x - xr) ** 2).sum(1)``)."""
+    m = 0.0
+    for k in range(x.shape[0]):
+        s = (x[k, 0] - xr[k, 0]) ** 2 + (x[k, 1] - xr[k, 1]) ** 2 + (x[k, 2] - xr[k, 2]) ** 2
+        if s > m:
+            m = s
+    return np.sqrt(m)
