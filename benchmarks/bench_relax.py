@@ -7,8 +7,8 @@ same ring with rounded corners against rigid joints.
     python benchmarks/bench_relax.py --corners-only --repeat 7   # rounded corners only
 
 Rounded corners (``--corners-only``, or after the mesh table): square-I at 50 nodes per edge
-with rigid joints, with rounded corners (r = 2 mm, 8 nodes per corner) and with rounded
-corners relaxed on rigid-joint coarse levels (``relax.coarse_corners = "rigid"``), at
+with rigid joints, with rounded corners (r = 2 mm, 8 nodes per corner) relaxed on rounded
+coarse levels (``relax.coarse_corners = "rounded"``) and on rigid-joint ones (the default), at
 kappa_n L/2pi = 0.5 and 1.0, and the other rounded rings of issue 16 (square-I-reference at
 its own mesh and at 50/8, hexagon-I, square-II): Newton iterations per level and warm wall
 time, the variants run in turn, best of ``--repeat`` rounds.
@@ -80,14 +80,15 @@ CORNER_CASES = (  # (label, scene file, overrides); the rounded scenes' own corn
 
 
 def corner_variants(name, over):
-    """(variant, scene) of a case: rigid joints, rounded corners, rounded corners on
-    rigid-joint coarse levels."""
+    """(variant, scene) of a case: rigid joints, rounded corners on rounded coarse levels,
+    rounded corners on rigid-joint coarse levels (the default)."""
     from der.scene import load_scene
 
     f = ROOT / "scenes" / name
     rounded = over if load_scene(f).ring.corners == "rounded" else ROUNDED + over
     return [("rigid joints", load_scene(f, over + ['ring.corners="rigid"'])),
-            ("rounded", load_scene(f, rounded)),
+            ("rounded, rounded coarse", load_scene(f, rounded + [
+                'relax.coarse_corners="rounded"'])),
             ("rounded, rigid coarse", load_scene(f, rounded + [
                 'relax.coarse_corners="rigid"']))]
 
@@ -98,7 +99,7 @@ def corners(repeat):
 
     print(f"\nrounded corners (r = 2 mm) against rigid joints, warm, best of {repeat} "
           f"rounds (variants in turn)\n")
-    print(f"{'case':>26} {'variant':>22} {'levels':>12} {'U L/GJ':>12} {'warm ms':>8} "
+    print(f"{'case':>26} {'variant':>24} {'levels':>12} {'U L/GJ':>12} {'warm ms':>8} "
           f"{'(levels ms)':>14}")
     for label, name, over in CORNER_CASES:
         variants = corner_variants(name, over)
@@ -112,7 +113,7 @@ def corners(repeat):
         for (v, _), r, t in zip(variants, res, best):
             lv = " + ".join(str(lev["iterations"]) for lev in r.levels)
             ms = " + ".join(f"{1e3 * lev['wall_time_s']:.1f}" for lev in r.levels)
-            print(f"{label:>26} {v:>22} {lv:>12} {r.energy:12.8f} {1e3 * t:8.1f} {ms:>14}")
+            print(f"{label:>26} {v:>24} {lv:>12} {r.energy:12.8f} {1e3 * t:8.1f} {ms:>14}")
 
 
 def cold(npe):

@@ -205,7 +205,7 @@ SCHEMA = {
         "perturbation": (NONNEG, 1e-3),
         "start": (choice("perturbed", "eigenvector", "natural", "file"), "perturbed"),
         "multilevel": (boolean, True),
-        "coarse_corners": (choice("rounded", "rigid"), "rounded"),
+        "coarse_corners": (choice("rigid", "rounded"), "rigid"),
         "state_file": (text, None),
     },
     "stability": {"n_eigs": (number(integer=True, ge=1), 8), "export_mode": (boolean, True),

@@ -70,7 +70,7 @@ class RelaxSpec:
     start: str           # "perturbed" | "eigenvector" | "file"
     multilevel: bool     # relax on coarser meshes first (der.solvers.multilevel.relax_scene)
     state_file: str | None = None  # with start = "file": a saved state (.npz), absolute path
-    coarse_corners: str = "rounded"  # rounded corners' coarse levels: "rounded" | "rigid"
+    coarse_corners: str = "rigid"  # rounded corners' coarse levels: "rigid" | "rounded"
 
 
 @dataclass(frozen=True)

@@ -54,13 +54,14 @@ def relax_scene(scene, ring=None, model=None, start=None):
     :func:`coarse_levels`, from the perturbed flat ring of the coarsest; each level's
     equilibrium, interpolated (:func:`der.solvers.start.prolong`), starts the next, and the
     scene's own mesh ends it, so the answer is always the full model's. A rounded-corner ring
-    with ``relax.coarse_corners = "rigid"`` runs its coarse levels as the same polygon with
-    rigid joints (no short stiff corner edges there: the rounded square's coarse level at 12
-    nodes per edge takes 14 Newton iterations instead of 26), and the last of them is
-    interpolated onto the rounded corners by :func:`der.solvers.start.prolong_rounded`. That
-    can end in another stable state of a multistable ring, as another seed can:
-    square-I-reference at 100/20 nodes ends in its state 5.293056 (the one seeds 1 and 2 reach)
-    instead of 5.303724. If the last level does not converge from the interpolated start, the
+    runs its coarse levels as the same polygon with rigid joints (``relax.coarse_corners =
+    "rigid"``, the default: no short stiff corner edges there, the rounded square's coarse
+    level at 12 nodes per edge takes 14 Newton iterations instead of 26), and the last of them
+    is interpolated onto the rounded corners by :func:`der.solvers.start.prolong_rounded`;
+    ``"rounded"`` runs them on the rounded ring itself. The two reach the same state of the
+    perfect rings, but not always of a multistable one: square-I-reference (seed 0) ends in
+    its state 5.293056 on rigid coarse levels (as seeds 1 and 2 do on either) and in 5.303724
+    on rounded ones. If the last level does not converge from the interpolated start, the
     relaxation is redone from the flat ring.
     ``result.levels`` lists every level run (nodes per edge, iterations, energy, seconds).
 
