@@ -15,7 +15,9 @@ the scene's alpha = EI1/GJ and beta = EI2/GJ, natural out-of-plane curvature kap
 on the edges and the corners (der carries it around the corners too), in-plane curvature 1/r in
 the corners.
 
-der: the converged energy U* at the scene's reference mesh (100 nodes per edge, 20 per corner);
+der: the converged energy U* at the scene's reference mesh (100 nodes per edge, 20 per corner;
+its coarse levels on the rounded ring itself, ``relax.coarse_corners = "rounded"``, so that it is
+the stable state the ladder's single-level meshes and PyElastica reach);
 the coarsest mesh of a ladder whose energy is within 1 % of U*; its warm relaxation time
 (``der.relax``, best of ``--repeat``, kernels compiled) and a fresh process doing the same
 (``python -c "import der; der.relax(...)"``, best of ``--repeat``).
@@ -237,10 +239,17 @@ def scene_text():
         return re.sub(r"(?ms)^\[path\].*?(?=^\[|\Z)", "", f.read())
 
 
+# the coarse levels of the meshes of 48 nodes per edge and more (the reference's, 50/8) on the
+# rounded ring itself: with rigid-joint coarse levels (der's default) those meshes end in the
+# ring's other stable state (5.293056 at 100/20, against 5.303724), not the one that the
+# ladder's single-level meshes and PyElastica reach
+SAME_STATE = {"relax.coarse_corners": "rounded"}
+
+
 def der_relax(mesh):
     import der
     sc = der.load_scene(scene_text(), {"mesh.nodes_per_edge": mesh[0],
-                                       "mesh.nodes_per_corner": mesh[1]})
+                                       "mesh.nodes_per_corner": mesh[1], **SAME_STATE})
     t0 = time.perf_counter()
     eq = der.relax(sc, stability=False, progress=False)
     return eq, time.perf_counter() - t0
@@ -251,7 +260,8 @@ t0 = time.perf_counter()
 sys.path.insert(0, {root!r})
 import der
 text = re.sub(r"(?ms)^\\[path\\].*?(?=^\\[|\\Z)", "", open({scene!r}).read())
-sc = der.load_scene(text, {{"mesh.nodes_per_edge": {m}, "mesh.nodes_per_corner": {mc}}})
+sc = der.load_scene(text, {{"mesh.nodes_per_edge": {m}, "mesh.nodes_per_corner": {mc},
+                          "relax.coarse_corners": "rounded"}})
 eq = der.relax(sc, stability=False, progress=False)
 print(eq.energy_J, time.perf_counter() - t0)
 """
