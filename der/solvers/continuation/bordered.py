@@ -41,15 +41,20 @@ class BorderedSolver:
         """The banded order of K from a dof order ``pos`` of the Hessian (the model's folded
         order, or a contact layout's): each constraint row right before the node it acts on."""
         node_pos = pos[0::4] // 4
-        order = []
-        attached = {}
-        for r, row in enumerate(self.rows):
-            attached.setdefault(row.node, []).append(r)
-        for p in np.argsort(node_pos):
-            order.extend(self.nd + np.array(attached.get(p, []), dtype=int))
-            order.extend(4 * p + np.arange(4))
-        self.perm = np.empty(self.nd + self.nc, dtype=int)
-        self.perm[np.array(order)] = np.arange(len(order))  # index -> banded position
+        n = len(node_pos)
+        row_node = np.array([row.node for row in self.rows], dtype=int)
+        counts = np.bincount(row_node, minlength=n)
+        # each node's block, in the nodes' banded order: its rows (in row order), its 4 dofs
+        by_pos = np.argsort(node_pos)
+        start = np.empty(n, dtype=int)
+        start[by_pos] = np.concatenate([[0], np.cumsum((counts + 4)[by_pos])[:-1]])
+        self.perm = np.empty(self.nd + self.nc, dtype=int)  # index -> banded position
+        self.perm[:self.nd] = (start + counts)[:, None].repeat(4, 1).ravel() + np.tile(
+            np.arange(4), n)
+        seen = np.zeros(n, dtype=int)
+        for r, p in enumerate(row_node):  # the constraint rows: a handful
+            self.perm[self.nd + r] = start[p] + seen[p]
+            seen[p] += 1
         self.kl = self.ku = None
 
     def _csr_rows(self):
