@@ -246,7 +246,8 @@ def self_contact(x, thickness, skip=None):
         skip = default_skip(x, thickness)
     if n <= 2 * skip + 1:  # no pair is more than skip edges apart
         return False, np.inf, (-1, -1)
-    if n <= DENSE_MAX:  # all pairs in one kernel, the nearest candidates first unmeasured
+    if n <= DENSE_MAX:  # every pair in one kernel (those its midpoints put beyond the best
+        # so far not measured)
         from der.kernels.contact import ring_min_distance
 
         best, i, j = ring_min_distance(x, skip)
