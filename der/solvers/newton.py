@@ -274,7 +274,7 @@ def _newton(model, s, tol, max_iter, escape_saddles, deadline, chord_steps=4,
         modes = model.rigid(w.s)
         w.g = modes.project(w.g)
         gn = float(np.abs(w.g).max())
-        if early and gn < tol and not escape_saddles:  # ends the stage whatever the Hessian
+        if early and gn < tol:  # ends the stage whatever the Hessian (no escape there)
             return w.result(True, "converged", _converged_msg(gn, tol, tol, w.last_step), gn)
         ab, lay, W, pinned = _assembled(model, w.s, Wn)
         floor = FLOOR_FACTOR * np.finfo(float).eps * np.abs(ab[-1]).max()
