@@ -213,13 +213,29 @@ def test_der_run_exits_1_when_not_converged(tmp_path, capsys):
     assert "NOT CONVERGED" in capsys.readouterr().out
 
 
+def test_coarse_levels_of_a_mesh():
+    """Factors of 4 down to 12 nodes per edge; 24 to 47 nodes per edge get one level of 12."""
+    from der.scene import load_scene
+    from der.solvers.multilevel import coarse_levels
+
+    base = load_scene(SCENES / "square-I.toml")
+    got = {m: coarse_levels(base.with_values({"mesh.nodes_per_edge": m,
+                                              "mesh.nodes_per_corner": c}, check_mesh=False))
+           for m, c in ((16, 3), (23, 4), (24, 4), (30, 6), (47, 8), (48, 8), (100, 20),
+                        (200, 40))}
+    assert got == {16: [], 23: [], 24: [(12, 2)], 30: [(12, 2)], 47: [(12, 2)], 48: [(12, 2)],
+                   100: [(25, 5)], 200: [(12, 2), (50, 10)]}
+
+
 @pytest.mark.parametrize("name, npe", [("square-I", 50), ("square-I-reference", 100),
-                                       ("square-slots-90-45", 48), ("hexagon-I", 48)])
+                                       ("square-slots-90-45", 48), ("hexagon-I", 48),
+                                       ("octagon-I", 30), ("pentagon-I", 30)])
 def test_multilevel_start_reaches_the_same_state_as_flat(build, name, npe):
     """Relaxing on 12- (and 25-) node meshes first and interpolating up ends in a stable state
     in fewer fine iterations; on these rings the state that a relaxation from the flat ring
     reaches. Measured: square-I 50: 5 fine iterations (plus ~20 at 12 nodes) against 24 from
-    flat. square-I-reference (imperfect): one of its two near-degenerate states (5.30383 and
+    flat; octagon-I at 30: 2 (plus 35 at 12) against 48, pentagon-I at 30: 5 (plus 22)
+    against 35. square-I-reference (imperfect): one of its two near-degenerate states (5.30383 and
     5.29317 at 100/16; both starts reach 5.29317 now, and a change of seed, mesh or of Newton's
     steps can make either reach the other)."""
     extra = ("mesh.nodes_per_corner=16",) if "reference" in name else ()

@@ -16,13 +16,19 @@ COARSE_TOL = 1e-4  # gradient tolerance of the coarse levels
 
 def coarse_levels(scene):
     """Nodes per edge (and per corner) of the multilevel start's coarser meshes, coarsest
-    first: the scene's mesh divided by 4, 16, ... while at least COARSEST_NODES_PER_EDGE."""
+    first: the scene's mesh divided by 4, 16, ... while at least COARSEST_NODES_PER_EDGE; a
+    mesh of 24 to 47 nodes per edge, which no factor of 4 leaves at 12 or more, gets the one
+    level of 12 (from the flat ring, square-I at 30 nodes per edge takes 23 to 32 Newton
+    iterations at natural curvatures 0.6 to 1.5; 17 to 21 at 12 and 3 to 8 at 30 instead)."""
     m, mc = scene.mesh.nodes_per_edge, scene.mesh.nodes_per_corner
+    c = COARSEST_NODES_PER_EDGE
     levels = []
     f = 4
-    while m // f >= COARSEST_NODES_PER_EDGE:
+    while m // f >= c:
         levels.append((m // f, max(2, mc // f)))
         f *= 4
+    if not levels and m >= 2 * c:
+        levels.append((c, max(2, mc * c // m)))
     return levels[::-1]
 
 
