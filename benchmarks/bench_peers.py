@@ -15,12 +15,15 @@ the scene's alpha = EI1/GJ and beta = EI2/GJ, natural out-of-plane curvature kap
 on the edges and the corners (der carries it around the corners too), in-plane curvature 1/r in
 the corners.
 
-der: the converged energy U* at the scene's reference mesh (100 nodes per edge, 20 per corner;
-its coarse levels on the rounded ring itself, ``relax.coarse_corners = "rounded"``, so that it is
-the stable state the ladder's single-level meshes and PyElastica reach);
-the coarsest mesh of a ladder whose energy is within 1 % of U*; its warm relaxation time
-(``der.relax``, best of ``--repeat``, kernels compiled) and a fresh process doing the same
-(``python -c "import der; der.relax(...)"``, best of ``--repeat``).
+der (its default keys throughout): the converged energy U* at the scene's reference mesh (100
+nodes per edge, 20 per corner). The ring has two stable states of nearly the same energy (U
+L/GJ 5.293056, der's from the seeded flat ring, and 5.303724 at 100/20), so a mesh counts only
+if its state is U*'s: interpolated onto the reference mesh and relaxed there, it ends in U*
+(:func:`reference_state_energy`); PyElastica's final state is checked the same way, through
+der's Newton at PyElastica's mesh (it is U*'s: 5.318082 at 25/4). Of the ladder's
+meshes within 1 % of U* in U*'s state, the fastest: its warm relaxation time (``der.relax``,
+best of ``--repeat``, kernels compiled) and a fresh process doing the same (``python -c
+"import der; der.relax(...)"``, best of ``--repeat``).
 
 PyElastica (``CosseratRod.ring_rod``, a closed rod): the same rounded square at
 ``--pe-mesh M MC`` elements per edge and per corner, directors d1 = ring normal (the height),
@@ -57,7 +60,7 @@ import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join(ROOT, "scenes", "square-I-reference.toml")
-LADDER = [(12, 2), (12, 4), (16, 3), (20, 4), (25, 4), (50, 8)]
+LADDER = [(12, 2), (12, 4), (16, 3), (20, 4), (25, 4), (32, 6), (50, 8)]
 REF_MESH = (100, 20)
 
 
@@ -212,6 +215,8 @@ def elastica_worker(p):
     wall = time.perf_counter() - t0
     U, K = energies()
     return dict(elastica_version=getattr(ea, "__version__", None) or _version(),
+                x_end=rod.position_collection.T.tolist(),
+                d1_end=rod.director_collection[0].T.tolist(),
                 n_elements=N, dt=dt, damping=p["damping"], cfl=p["cfl"], U0_J=U0,
                 import_s=t_import, reached=reached, first_U_within=first, steps_run=steps,
                 loop_wall_s=wall,
@@ -239,20 +244,49 @@ def scene_text():
         return re.sub(r"(?ms)^\[path\].*?(?=^\[|\Z)", "", f.read())
 
 
-# the coarse levels of the meshes of 48 nodes per edge and more (the reference's, 50/8) on the
-# rounded ring itself: with rigid-joint coarse levels (der's default) those meshes end in the
-# ring's other stable state (5.293056 at 100/20, against 5.303724), not the one that the
-# ladder's single-level meshes and PyElastica reach
-SAME_STATE = {"relax.coarse_corners": "rounded"}
 
 
 def der_relax(mesh):
     import der
     sc = der.load_scene(scene_text(), {"mesh.nodes_per_edge": mesh[0],
-                                       "mesh.nodes_per_corner": mesh[1], **SAME_STATE})
+                                       "mesh.nodes_per_corner": mesh[1]})
     t0 = time.perf_counter()
     eq = der.relax(sc, stability=False, progress=False)
     return eq, time.perf_counter() - t0
+
+
+def reference_state_energy(ref, ring, state):
+    """U L/GJ at the reference mesh of the stable state that ``state`` (on ``ring``, a coarser
+    mesh of the same rounded ring) belongs to: the state interpolated onto the reference mesh
+    (der.solvers.start.prolong) and relaxed there by Newton from it. The ring has two stable
+    states of nearly the same energy (5.303724 and 5.293056 at 100/20), so an energy within 1 %
+    of U* does not say which one a coarse mesh is in; this does."""
+    from der.solvers.newton import relax
+    from der.solvers.start import prolong
+
+    r = relax(ref.model, prolong(ring, state, ref.ring), tol=1e-8, homotopy=())
+    return r.energy if r.converged else float("nan")
+
+
+def elastica_state_check(ref, pe_mesh, result):
+    """(der's U L/GJ at PyElastica's mesh relaxed from PyElastica's final state, whether that is
+    U*'s state): PyElastica's nodes and elements are der's at the same mesh (the rounded square
+    from the start of side 0's straight part, counter-clockwise; d1 the ring normal in both), so
+    its final positions and d1 directors are a der state, which der's Newton relaxes to the
+    nearest equilibrium of der's model."""
+    import numpy as np
+
+    from der.model.rod import RodState
+    from der.solvers.newton import relax
+
+    eq, _ = der_relax(tuple(pe_mesh))
+    L = eq.ring.L
+    x = np.asarray(result["x_end"]) / L
+    s = RodState.from_positions(x - x.mean(0), np.asarray(result["d1_end"]))
+    r = relax(eq.model, s, tol=1e-8, homotopy=())
+    if not r.converged:
+        return float("nan"), float("nan")
+    return r.energy, reference_state_energy(ref, eq.ring, r.state)
 
 
 FRESH = """import sys, time, re
@@ -260,8 +294,7 @@ t0 = time.perf_counter()
 sys.path.insert(0, {root!r})
 import der
 text = re.sub(r"(?ms)^\\[path\\].*?(?=^\\[|\\Z)", "", open({scene!r}).read())
-sc = der.load_scene(text, {{"mesh.nodes_per_edge": {m}, "mesh.nodes_per_corner": {mc},
-                          "relax.coarse_corners": "rounded"}})
+sc = der.load_scene(text, {{"mesh.nodes_per_edge": {m}, "mesh.nodes_per_corner": {mc}}})
 eq = der.relax(sc, stability=False, progress=False)
 print(eq.energy_J, time.perf_counter() - t0)
 """
@@ -317,8 +350,9 @@ def main(argv=None):
     sc, st = ref.scene, ref.ring.stiff
     print(f"der at the reference mesh {REF_MESH[0]}/{REF_MESH[1]}: U* = {U_ref:.6f} J "
           f"(U L/GJ = {ref.energy_UL_GJ:.6f}), {ref.status}")
-    print(f"\nder mesh ladder (target |U/U* - 1| <= {args.tol:.0%}):")
-    chosen = None
+    print(f"\nder mesh ladder (target |U/U* - 1| <= {args.tol:.0%}, in U*'s state: the state "
+          f"interpolated onto {REF_MESH[0]}/{REF_MESH[1]} and relaxed there is U*):")
+    chosen, best = None, None
     for mesh in LADDER:
         try:
             eq, _ = der_relax(mesh)
@@ -327,11 +361,19 @@ def main(argv=None):
             continue
         err = eq.energy_J / U_ref - 1
         tw = min(der_relax(mesh)[1] for _ in range(args.repeat))
+        u_ref = reference_state_energy(ref, eq.ring, eq.state)
+        same = abs(u_ref / ref.energy_UL_GJ - 1) < 1e-8
+        its = "+".join(str(lv["iterations"]) for lv in eq.levels) if eq.levels else \
+            str(eq.iterations)
         print(f"  {mesh[0]:3d}/{mesh[1]:<3d} U = {eq.energy_J:.6f} J  {err:+.3%}  "
-              f"{eq.iterations:3d} Newton iterations  warm {tw * 1e3:6.1f} ms  {eq.status}")
-        if chosen is None and abs(err) <= args.tol and eq.converged:
-            chosen = mesh
-    print(f"  coarsest within {args.tol:.0%}: {chosen[0]}/{chosen[1]} nodes per edge/corner")
+              f"{its:>7s} Newton iterations  warm {tw * 1e3:6.1f} ms  {eq.status}  "
+              + ("U*'s state" if same else f"the other state ({u_ref:.6f} at the reference)"))
+        if abs(err) <= args.tol and eq.converged and same and (best is None or tw < best):
+            chosen, best = mesh, tw
+    if chosen is None:
+        raise SystemExit(f"no mesh of the ladder is within {args.tol:.0%} of U* in U*'s state")
+    print(f"  the fastest within {args.tol:.0%} in U*'s state: {chosen[0]}/{chosen[1]} nodes "
+          "per edge/corner")
 
     r = sc.ring
     params = dict(sides=r.sides, edge_length=r.edge_length,
@@ -376,9 +418,19 @@ def main(argv=None):
                   f"{x['K_end_J']:.2e} J")
             for s_, u_, k_ in x["hist"][-8:]:
                 print(f"      step {s_}: U = {u_:.6f} J, K = {k_:.2e} J")
+    if pe[0]["reached"]:
+        u_pe, u_pe_ref = elastica_state_check(ref, args.pe_mesh, pe[0])
+        same = abs(u_pe_ref / ref.energy_UL_GJ - 1) < 1e-8
+        print(f"  PyElastica's state (run 0), relaxed by der at {args.pe_mesh[0]}/"
+              f"{args.pe_mesh[1]}: U L/GJ = {u_pe:.6f}, at {REF_MESH[0]}/{REF_MESH[1]} "
+              f"{u_pe_ref:.6f}: "
+              + ("U*'s state" if same else "NOT U*'s state: the comparison is not at equal "
+                 "accuracy"))
     fr = [f[0] for f in fresh]
+    its = "+".join(str(lv["iterations"]) for lv in eq.levels) if eq.levels else \
+        str(eq.iterations)
     print(f"\nder at {chosen[0]}/{chosen[1]}: U = {eq.energy_J:.6f} J "
-          f"({eq.energy_J / U_ref - 1:+.3%}), {eq.iterations} Newton iterations; warm "
+          f"({eq.energy_J / U_ref - 1:+.3%}), {its} Newton iterations; warm "
           f"best {min(warm) * 1e3:.1f} ms, median {statistics.median(warm) * 1e3:.1f} ms; "
           f"fresh process best {min(fr):.2f} s, median {statistics.median(fr):.2f} s "
           f"(in-process {min(f[2] for f in fresh):.2f} s)")
