@@ -22,8 +22,8 @@ if its state is U*'s: interpolated onto the reference mesh and relaxed there, it
 (:func:`reference_state_energy`); PyElastica's final state is checked the same way, through
 der's Newton at PyElastica's mesh (it is U*'s: 5.318082 at 25/4). Of the ladder's
 meshes within 1 % of U* in U*'s state, the fastest: its warm relaxation time (``der.relax``,
-best of ``--repeat``, kernels compiled) and a fresh process doing the same (``python -c
-"import der; der.relax(...)"``, best of ``--repeat``).
+kernels compiled, the best of three calls in a row in each of ``--repeat`` rounds) and a fresh
+process doing the same (``python -c "import der; der.relax(...)"``, best of ``--repeat``).
 
 PyElastica (``CosseratRod.ring_rod``, a closed rod): the same rounded square at
 ``--pe-mesh M MC`` elements per edge and per corner, directors d1 = ring normal (the height),
@@ -62,6 +62,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENE = os.path.join(ROOT, "scenes", "square-I-reference.toml")
 LADDER = [(12, 2), (12, 4), (16, 3), (20, 4), (25, 4), (32, 6), (50, 8)]
 REF_MESH = (100, 20)
+WARM_CALLS = 3  # der's warm time: the best of this many calls in a row, each round
 
 
 # ---------------------------------------------------------------------------------------------
@@ -392,7 +393,10 @@ def main(argv=None):
     der_relax(chosen)
     der_fresh(chosen)                                 # numba's cache and the file cache warm
     for _ in range(args.repeat):
-        eq, t = der_relax(chosen)
+        # warm: the best of WARM_CALLS calls in a row (the first after PyElastica's run finds
+        # the caches cold: 1.5-1.8x slower)
+        runs = [der_relax(chosen) for _ in range(WARM_CALLS)]
+        eq, t = min(runs, key=lambda r: r[1])
         warm.append(t)
         fresh.append(der_fresh(chosen))
         pe.append(run_elastica(args.elastica_python, params))
