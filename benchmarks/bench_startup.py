@@ -109,8 +109,11 @@ def top(name):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeat", type=int, default=7, help="interleaved rounds (default 7)")
-    ap.add_argument("--importtime", type=int, default=3, help="-X importtime runs (default 3)")
+    ap.add_argument("--importtime", type=int, default=3,
+                    help="-X importtime runs, at least 1 (default 3)")
     args = ap.parse_args(argv)
+    if args.repeat < 1 or args.importtime < 1:
+        ap.error("--repeat and --importtime must be at least 1")
 
     tmp = tempfile.mkdtemp(prefix="der-startup-")
     out = os.path.join(tmp, "run")
