@@ -17,7 +17,8 @@ the corners.
 
 der (its default keys throughout): the converged energy U* at the scene's reference mesh (100
 nodes per edge, 20 per corner). The ring has two stable states of nearly the same energy (U
-L/GJ 5.293056, der's from the seeded flat ring, and 5.303724 at 100/20), so a mesh counts only
+L/GJ 5.293056, the one der's default relaxation reaches through its multilevel start, and
+5.303724, which the relaxation from the flat ring at 100/20 reaches), so a mesh counts only
 if its state is U*'s: interpolated onto the reference mesh and relaxed there, it ends in U*
 (:func:`reference_state_energy`); PyElastica's final state is checked the same way, through
 der's Newton at PyElastica's mesh (it is U*'s: 5.318082 at 25/4). Of the ladder's
@@ -245,8 +246,6 @@ def scene_text():
         return re.sub(r"(?ms)^\[path\].*?(?=^\[|\Z)", "", f.read())
 
 
-
-
 def der_relax(mesh):
     import der
     sc = der.load_scene(scene_text(), {"mesh.nodes_per_edge": mesh[0],
@@ -269,14 +268,28 @@ def reference_state_energy(ref, ring, state):
     return r.energy if r.converged else float("nan")
 
 
-def elastica_state_check(ref, pe_mesh, result):
-    """(der's U L/GJ at PyElastica's mesh relaxed from PyElastica's final state, whether that is
-    U*'s state): PyElastica's nodes and elements are der's at the same mesh (the rounded square
-    from the start of side 0's straight part, counter-clockwise; d1 the ring normal in both), so
-    its final positions and d1 directors are a der state, which der's Newton relaxes to the
-    nearest equilibrium of der's model."""
-    import numpy as np
+def iterations(eq):
+    """'13+7': the Newton iterations of each multilevel level, coarsest first."""
+    return "+".join(str(lv["iterations"]) for lv in eq.levels)
 
+
+def state_word(ref, u_ref):
+    """Whether ``u_ref`` (from :func:`reference_state_energy`) is U*'s state, in words."""
+    if not math.isfinite(u_ref):
+        return "state check failed (the relaxation at the reference mesh did not converge)"
+    if abs(u_ref / ref.energy_UL_GJ - 1) < 1e-8:
+        return "U*'s state"
+    return f"the other state ({u_ref:.6f} at the reference)"
+
+
+def elastica_state_check(ref, pe_mesh, result):
+    """(der's U L/GJ at PyElastica's mesh relaxed from PyElastica's final state, the U L/GJ at
+    the reference mesh of the state that belongs to, :func:`reference_state_energy`), NaN where
+    a relaxation does not converge. PyElastica's nodes are der's at the same mesh (the rounded
+    square from the start of side 0's straight part, counter-clockwise, within 7e-5 L; d1 the
+    ring normal in both; its corner elements are the arcs' chords), so its final positions and
+    d1 directors make a der state, which der's Newton relaxes to the nearest equilibrium of
+    der's model."""
     from der.model.rod import RodState
     from der.solvers.newton import relax
 
@@ -360,16 +373,16 @@ def main(argv=None):
         except Exception as e:                      # a mesh the scene checks refuse
             print(f"  {mesh[0]:3d}/{mesh[1]:<3d} refused: {e}")
             continue
+        if not eq.converged:
+            print(f"  {mesh[0]:3d}/{mesh[1]:<3d} NOT CONVERGED ({eq.status}): {eq.message}")
+            continue
         err = eq.energy_J / U_ref - 1
         tw = min(der_relax(mesh)[1] for _ in range(args.repeat))
-        u_ref = reference_state_energy(ref, eq.ring, eq.state)
-        same = abs(u_ref / ref.energy_UL_GJ - 1) < 1e-8
-        its = "+".join(str(lv["iterations"]) for lv in eq.levels) if eq.levels else \
-            str(eq.iterations)
+        word = state_word(ref, reference_state_energy(ref, eq.ring, eq.state))
+        same = word == "U*'s state"
         print(f"  {mesh[0]:3d}/{mesh[1]:<3d} U = {eq.energy_J:.6f} J  {err:+.3%}  "
-              f"{its:>7s} Newton iterations  warm {tw * 1e3:6.1f} ms  {eq.status}  "
-              + ("U*'s state" if same else f"the other state ({u_ref:.6f} at the reference)"))
-        if abs(err) <= args.tol and eq.converged and same and (best is None or tw < best):
+              f"{iterations(eq):>7s} Newton iterations  warm {tw * 1e3:6.1f} ms  {word}")
+        if abs(err) <= args.tol and same and (best is None or tw < best):
             chosen, best = mesh, tw
     if chosen is None:
         raise SystemExit(f"no mesh of the ladder is within {args.tol:.0%} of U* in U*'s state")
@@ -424,17 +437,14 @@ def main(argv=None):
                 print(f"      step {s_}: U = {u_:.6f} J, K = {k_:.2e} J")
     if pe[0]["reached"]:
         u_pe, u_pe_ref = elastica_state_check(ref, args.pe_mesh, pe[0])
-        same = abs(u_pe_ref / ref.energy_UL_GJ - 1) < 1e-8
+        word = state_word(ref, u_pe_ref)
         print(f"  PyElastica's state (run 0), relaxed by der at {args.pe_mesh[0]}/"
               f"{args.pe_mesh[1]}: U L/GJ = {u_pe:.6f}, at {REF_MESH[0]}/{REF_MESH[1]} "
-              f"{u_pe_ref:.6f}: "
-              + ("U*'s state" if same else "NOT U*'s state: the comparison is not at equal "
-                 "accuracy"))
+              f"{u_pe_ref:.6f}: {word}"
+              + ("" if word == "U*'s state" else ": the comparison is NOT at equal accuracy"))
     fr = [f[0] for f in fresh]
-    its = "+".join(str(lv["iterations"]) for lv in eq.levels) if eq.levels else \
-        str(eq.iterations)
     print(f"\nder at {chosen[0]}/{chosen[1]}: U = {eq.energy_J:.6f} J "
-          f"({eq.energy_J / U_ref - 1:+.3%}), {its} Newton iterations; warm "
+          f"({eq.energy_J / U_ref - 1:+.3%}), {iterations(eq)} Newton iterations; warm "
           f"best {min(warm) * 1e3:.1f} ms, median {statistics.median(warm) * 1e3:.1f} ms; "
           f"fresh process best {min(fr):.2f} s, median {statistics.median(fr):.2f} s "
           f"(in-process {min(f[2] for f in fresh):.2f} s)")

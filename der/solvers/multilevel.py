@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 
-COARSEST_NODES_PER_EDGE = 12  # the multilevel start's coarsest mesh (factors of 4 apart)
+COARSEST_NODES_PER_EDGE = 12  # the multilevel start's coarsest mesh (see coarse_levels)
 COARSE_TOL = 1e-4  # gradient tolerance of the coarse levels
 
 

@@ -77,7 +77,7 @@ class Equilibrium(Result):
         if not self.converged:
             return f"NOT CONVERGED ({self.status}), {self.iterations} Newton iterations"
         return (f"U L/GJ = {self.energy_UL_GJ:.6f} ({self.energy_J:.4g} J){_stab(self)}, "
-                f"{self.iterations} Newton iterations, {self.wall_time_s:.2f} s")
+                f"{_iterations(self)}, {self.wall_time_s:.2f} s")
 
     def table(self) -> dict:
         """Node positions in metres (``x``, ``y``, ``z``) and arclength ``s`` (m)."""
@@ -258,8 +258,20 @@ def line(eq) -> str:
     loose = ""
     if eq.tol_used > eq.scene.relax.tol * (1 + 1e-12):
         loose = f", gradient to {eq.tol_used:.2g} (round-off floor above relax.tol)"
-    coarse = "".join(f" +{lv['iterations']} at {lv['nodes_per_edge']}" for lv in eq.levels[:-1])
-    return (f"{eq.scene.name}: U L/GJ = {eq.energy_UL_GJ:.6f}{stab}, {eq.iterations} Newton "
-            f"iterations{f' ({coarse.strip()} nodes per edge first)' if coarse else ''}{loose}, "
+    return (f"{eq.scene.name}: U L/GJ = {eq.energy_UL_GJ:.6f}{stab}, {_iterations(eq)}{loose}, "
             f"{eq.wall_time_s:.2f} s")
+
+
+def _iterations(eq) -> str:
+    """'5 Newton iterations (+14 at 12 nodes per edge first)': the scene mesh's, then the
+    multilevel start's levels before it (a level that did not converge, and the relaxation
+    from the flat ring after it, said as such)."""
+    before = eq.levels[:-1]
+    coarse = " ".join(f"+{lv['iterations']} at {lv['nodes_per_edge']}" for lv in before)
+    if not coarse:
+        return f"{eq.iterations} Newton iterations"
+    if all(lv["status"] == "converged" for lv in before):
+        return f"{eq.iterations} Newton iterations ({coarse} nodes per edge first)"
+    return (f"{eq.iterations} Newton iterations from the flat ring (the multilevel start "
+            f"failed: {coarse} nodes per edge)")
 
