@@ -367,3 +367,21 @@ def test_at_the_round_off_floor_the_search_for_a_step_is_bounded(build, monkeypa
         assert r2.converged and r2.escapes == 0 and "round-off floor" in r2.message
         assert r2.iterations <= 1 and len(calls) <= 3 + newton.FLOOR_TRIES, (npe, len(calls))
         assert np.abs(r2.state.x - r.state.x).max() < 1e-9
+
+
+def test_a_failed_multilevel_start_is_said_in_the_line():
+    """With contact, square-slots-90-45's state interpolated from 12 nodes per edge onto 30
+    touches itself (status infeasible), so the relaxation is redone from the flat ring: the
+    result's line says so instead of counting the coarse level as a start."""
+    import der
+    from der.studies.relax import line
+
+    scene = der.load_scene(SCENES / "square-slots-90-45.toml",
+                           {"mesh.nodes_per_edge": 30, "contact.stiffness": 1.0})
+    eq = der.relax(scene, stability=False, progress=False)
+    assert eq.converged, eq.message
+    assert [lv["status"] for lv in eq.levels] == ["converged", "infeasible", "converged"]
+    for text in (repr(eq), line(eq)):
+        assert "Newton iterations from the flat ring (the multilevel start failed" in text
+    ok = der.relax(der.load_scene(SCENES / "square-I.toml"), stability=False, progress=False)
+    assert "Newton iterations (+" in repr(ok) and "nodes per edge first)" in repr(ok)
